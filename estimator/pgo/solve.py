@@ -1,0 +1,270 @@
+"""Robust relative pose-graph optimization around the reference drone k.
+
+Variables are the P neighbours of k (see :mod:`estimator.pgo.factors` for the
+parametrization); k itself is fixed at the origin. The problem is solved with
+``scipy.optimize.least_squares`` (dense analytic Jacobian, assembled by block placement) and a
+Huber loss applied to detection, range and share residuals only, never to priors.
+
+The posterior covariance is ``inv(J^T J)`` of the final *robust-weighted* Jacobian returned by
+scipy (``res.jac``), so down-weighted outliers also contribute less information.
+
+Measured timing (this dev box, 2 shared cores, numpy 2 / scipy 1.17): P = 15 variables,
+825 residuals (15 priors, 60 detections, 15 ranges, 180 shares), 5-6 evaluations:
+about 4 ms per solve (see tests/estimator/test_solve.py::test_solve_timing).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import LinAlgError, cho_factor, cho_solve
+from scipy.optimize import least_squares
+
+from estimator.geometry import so3_exp
+from estimator.pgo.factors import detection_factor, prior_factor, range_factor, share_factor
+
+_ROBUST_METHODS = ("trf", "dogbox")
+
+
+def _f(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    return np.asarray(a, dtype=float).reshape(shape)
+
+
+def _i(a: np.ndarray) -> np.ndarray:
+    return np.asarray(a, dtype=np.int64).reshape(-1)
+
+
+@dataclass(frozen=True)
+class PoseGraph:
+    """Factor graph of one reference drone k over its P neighbours.
+
+    prior_R: (P, 3, 3) prior rotations R_k_j.
+    prior_t: (P, 3) prior positions t_k_j [m; k's body frame].
+    prior_var_t: (P,) isotropic prior position variance [m^2].
+    prior_var_r: (P,) isotropic prior rotation variance [rad^2].
+    obs_idx: (M,) variable index of each detection (mutual-state) measurement.
+    obs_t: (M, 3) measured t_k_j [m; k's body frame].
+    obs_var: (M,) isotropic detection variance [m^2].
+    range_idx: (K,) variable index of each UWB range.
+    range_m: (K,) measured range from k [m].
+    range_var: (K,) range variance [m^2].
+    share_src: (S,) variable index of the sharing neighbour i.
+    share_dst: (S,) variable index of target j, or -1 for the reference drone k.
+    share_t: (S, 3) neighbour i's estimate of t_i_j [m; neighbour i's body frame].
+    share_var: (S,) isotropic variance of share_t [m^2].
+    """
+
+    prior_R: np.ndarray
+    prior_t: np.ndarray
+    prior_var_t: np.ndarray
+    prior_var_r: np.ndarray
+    obs_idx: np.ndarray
+    obs_t: np.ndarray
+    obs_var: np.ndarray
+    range_idx: np.ndarray
+    range_m: np.ndarray
+    range_var: np.ndarray
+    share_src: np.ndarray
+    share_dst: np.ndarray
+    share_t: np.ndarray
+    share_var: np.ndarray
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.prior_t).reshape(-1, 3).shape[0]
+        m, k, s = (_i(a).size for a in (self.obs_idx, self.range_idx, self.share_src))
+        fields = {
+            "prior_R": _f(self.prior_R, (p, 3, 3)),
+            "prior_t": _f(self.prior_t, (p, 3)),
+            "prior_var_t": _f(self.prior_var_t, (p,)),
+            "prior_var_r": _f(self.prior_var_r, (p,)),
+            "obs_idx": _i(self.obs_idx),
+            "obs_t": _f(self.obs_t, (m, 3)),
+            "obs_var": _f(self.obs_var, (m,)),
+            "range_idx": _i(self.range_idx),
+            "range_m": _f(self.range_m, (k,)),
+            "range_var": _f(self.range_var, (k,)),
+            "share_src": _i(self.share_src),
+            "share_dst": _f(self.share_dst, (s,)).astype(np.int64),
+            "share_t": _f(self.share_t, (s, 3)),
+            "share_var": _f(self.share_var, (s,)),
+        }
+        for name, value in fields.items():
+            object.__setattr__(self, name, value)
+        idx = np.concatenate([self.obs_idx, self.range_idx, self.share_src])
+        if idx.size and (idx.min() < 0 or idx.max() >= p):
+            raise ValueError(f"factor variable index out of range [0, {p})")
+        if s and (self.share_dst.min() < -1 or self.share_dst.max() >= p):
+            raise ValueError(f"share_dst out of range [-1, {p})")
+        if np.any(self.share_src == self.share_dst):
+            raise ValueError("share_src and share_dst must differ")
+
+    @property
+    def n_vars(self) -> int:
+        return int(self.prior_t.shape[0])
+
+    @classmethod
+    def from_priors(
+        cls,
+        prior_R: np.ndarray,
+        prior_t: np.ndarray,
+        prior_var_t: np.ndarray,
+        prior_var_r: np.ndarray,
+    ) -> PoseGraph:
+        """Graph with priors only (arguments as the fields of the same name)."""
+        e = np.zeros(0, dtype=np.int64)
+        z, z3 = np.zeros(0), np.zeros((0, 3))
+        return cls(prior_R, prior_t, prior_var_t, prior_var_r, e, z3, z, e, z, z, e, e, z3, z)
+
+
+@dataclass(frozen=True)
+class PgoConfig:
+    """huber_delta: Huber threshold [sigmas] on non-prior residuals; inf/<=0 disables it."""
+
+    huber_delta: float = 2.0
+    max_nfev: int = 20
+    method: str = "trf"
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """Optimized poses of the P neighbours in the reference body frame.
+
+    R: (P, 3, 3) rotations R_k_j.
+    t: (P, 3) positions t_k_j [m; k's body frame].
+    var_t: (P,) posterior isotropic position variance, trace of the 3x3 block / 3 [m^2].
+    var_r: (P,) posterior isotropic rotation variance, same definition [rad^2].
+    cost: final robust cost 0.5 * sum(rho(r^2)) [-]; nfev: evaluations; success: scipy status.
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+    var_t: np.ndarray
+    var_r: np.ndarray
+    cost: float
+    nfev: int
+    success: bool
+
+
+def masked_huber(mask: np.ndarray, delta: float) -> Callable[[np.ndarray], np.ndarray]:
+    """scipy loss callable: Huber (threshold delta on the whitened residual) where mask is True.
+
+    mask: (m,) bool, residuals to robustify. The callable maps z = r^2 (m,) to rho (3, m).
+    """
+
+    def loss(z: np.ndarray) -> np.ndarray:
+        rho = np.empty((3, z.size))
+        rho[0], rho[1], rho[2] = z, 1.0, 0.0
+        out = mask & (z > delta * delta)
+        sz = np.sqrt(z[out])
+        rho[0, out] = 2.0 * delta * sz - delta * delta
+        rho[1, out] = delta / sz
+        rho[2, out] = -0.5 * delta / (z[out] * sz)
+        return rho
+
+    return loss
+
+
+class _Problem:
+    """Residual / Jacobian evaluation for one graph; x = P blocks [phi (3), t (3)]."""
+
+    def __init__(self, g: PoseGraph) -> None:
+        self.g = g
+        p, m, k, s = g.n_vars, g.obs_idx.size, g.range_idx.size, g.share_src.size
+        self.n_res = 6 * p + 3 * m + k + 3 * s
+        self.sig_r, self.sig_t = np.sqrt(g.prior_var_r), np.sqrt(g.prior_var_t)
+        self.sig_o, self.sig_d = np.sqrt(g.obs_var), np.sqrt(g.range_var)
+        self.sig_s = np.sqrt(g.share_var)
+        o0, r0 = 6 * p, 6 * p + 3 * m
+        s0 = r0 + k
+        a3 = np.arange(3)
+        self.obs_rows = o0 + 3 * np.arange(m)[:, None] + a3
+        self.obs_cols = 6 * g.obs_idx[:, None] + 3 + a3
+        self.rng_rows = r0 + np.arange(k)
+        self.rng_cols = 6 * g.range_idx[:, None] + 3 + a3
+        self.sh_rows = s0 + 3 * np.arange(s)[:, None] + a3
+        self.sh_phi_cols = 6 * g.share_src[:, None] + a3
+        self.sh_ti_cols = self.sh_phi_cols + 3
+        self.has_dst = g.share_dst >= 0
+        self.sh_tj_cols = 6 * g.share_dst[self.has_dst][:, None] + 3 + a3
+        self.robust_mask = np.arange(self.n_res) >= 6 * p
+
+    def _unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        xb = x.reshape(-1, 6)
+        return xb[:, :3], xb[:, 3:]
+
+    def _evals(self, x: np.ndarray):  # type: ignore[no-untyped-def]
+        g = self.g
+        phi, t = self._unpack(x)
+        t_dst = np.zeros((g.share_src.size, 3))
+        t_dst[self.has_dst] = t[g.share_dst[self.has_dst]]
+        src = g.share_src
+        return (
+            prior_factor(phi, t, g.prior_t, self.sig_r, self.sig_t),
+            detection_factor(t[g.obs_idx], g.obs_t, self.sig_o),
+            range_factor(t[g.range_idx], g.range_m, self.sig_d),
+            share_factor(g.prior_R[src], phi[src], t[src], t_dst, g.share_t, self.sig_s),
+        )
+
+    def residual(self, x: np.ndarray) -> np.ndarray:
+        pr, ob, rg, sh = self._evals(x)
+        parts = [pr.residual.ravel(), ob.residual.ravel(), rg.residual, sh.residual.ravel()]
+        return np.concatenate(parts)
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        pr, ob, rg, sh = self._evals(x)
+        J = np.zeros((self.n_res, x.size))
+        diag = np.arange(x.size)
+        J[diag, diag] = pr.jac_diag.ravel()
+        J[self.obs_rows[:, :, None], self.obs_cols[:, None, :]] = ob.jac_t
+        J[self.rng_rows[:, None], self.rng_cols] = rg.jac_t
+        J[self.sh_rows[:, :, None], self.sh_phi_cols[:, None, :]] = sh.jac_phi_i
+        J[self.sh_rows[:, :, None], self.sh_ti_cols[:, None, :]] = sh.jac_t_i
+        rows_j = self.sh_rows[self.has_dst]
+        J[rows_j[:, :, None], self.sh_tj_cols[:, None, :]] = sh.jac_t_j[self.has_dst]
+        return J
+
+
+def _covariance_diag(J: np.ndarray) -> np.ndarray:
+    """Diagonal of inv(J^T J); Cholesky, pseudo-inverse fallback. J: (m, n) -> (n,)."""
+    H = J.T @ J
+    try:
+        return np.diag(cho_solve(cho_factor(H), np.eye(H.shape[0])))
+    except LinAlgError:
+        return np.diag(np.linalg.pinv(H))
+
+
+def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
+    """Optimize the graph from x0 = [zero rotation increments, prior translations]."""
+    config = config or PgoConfig()
+    p = graph.n_vars
+    if p == 0:
+        z, z3 = np.zeros(0), np.zeros((0, 3))
+        return SolveResult(np.zeros((0, 3, 3)), z3, z, z, 0.0, 0, True)
+    prob = _Problem(graph)
+    x0 = np.concatenate([np.zeros((p, 3)), graph.prior_t], axis=1).ravel()
+    robust = np.isfinite(config.huber_delta) and config.huber_delta > 0
+    if robust and config.method not in _ROBUST_METHODS:
+        raise ValueError(f"method {config.method!r} cannot use a robust loss; use trf or dogbox")
+    loss = masked_huber(prob.robust_mask, config.huber_delta) if robust else "linear"
+    res = least_squares(
+        prob.residual,
+        x0,
+        jac=prob.jacobian,
+        method=config.method,
+        loss=loss,
+        f_scale=1.0,
+        max_nfev=config.max_nfev,
+    )
+    phi, t = prob._unpack(res.x)
+    var = _covariance_diag(res.jac).reshape(p, 6)
+    return SolveResult(
+        R=graph.prior_R @ so3_exp(phi),
+        t=t.copy(),
+        var_t=var[:, 3:].mean(axis=1),
+        var_r=var[:, :3].mean(axis=1),
+        cost=float(res.cost),
+        nfev=int(res.nfev),
+        success=bool(res.success),
+    )

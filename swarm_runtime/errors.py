@@ -1,0 +1,21 @@
+"""One root exception for the runtime, one subclass per area.
+
+Only the process boundary (``swarm_runtime.cli``) catches these and exits non-zero;
+messages say what is wrong, where, and what to do.
+"""
+
+
+class SwarmError(Exception):
+    """Root of every error this package raises on purpose."""
+
+
+class ScenarioError(SwarmError):
+    """A scenario file or override is wrong (exit status 2)."""
+
+
+class MessageError(SwarmError):
+    """A received payload is malformed; it is dropped and counted."""
+
+
+class LaunchError(SwarmError):
+    """A swarm could not be started or did not finish."""

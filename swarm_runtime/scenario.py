@@ -1,0 +1,300 @@
+"""Scenario files: typed, closed, validated configuration of one swarm run.
+
+A scenario is a YAML file validated by the pydantic models below (``extra="forbid"``,
+frozen). It is loaded once at the edge (CLI) and passed down; nothing else reads files.
+Every physical quantity names its unit in the field name or its description.
+
+Errors are raised as :class:`ScenarioError`, whose message names the file, the field and
+what is expected; the CLI turns it into exit status 2 without a traceback.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from swarm_runtime.errors import ScenarioError
+
+Probability = Annotated[float, Field(ge=0.0, le=1.0)]
+PositiveFloat = Annotated[float, Field(gt=0.0)]
+NonNegFloat = Annotated[float, Field(ge=0.0)]
+
+MATCHER_PATTERN = re.compile(r"^(none|learned|simple@(0?\.\d+))$")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Cylinder(_Model):
+    """A vertical cylinder obstacle (tree trunk) from the ground up to ``height_m``."""
+
+    x_m: float
+    y_m: float
+    radius_m: PositiveFloat
+    height_m: PositiveFloat = 20.0
+
+
+class ForestConfig(_Model):
+    """Random trees (vertical cylinders) drawn uniformly in the area from the seed."""
+
+    count: Annotated[int, Field(ge=0, le=5000)] = 0
+    radius_m: tuple[PositiveFloat, PositiveFloat] = (0.15, 0.4)
+    clearance_m: NonNegFloat = Field(
+        1.0, description="no tree centre closer than this to any drone's path [m]"
+    )
+
+    @field_validator("radius_m")
+    @classmethod
+    def _ordered(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] > v[1]:
+            raise ValueError("radius_m must be [min, max] with min <= max")
+        return v
+
+
+class WorldConfig(_Model):
+    """The simulated environment; world frame W: x forward along the path, z up."""
+
+    area_m: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (70.0, 30.0, 3.0)
+    forest: ForestConfig = ForestConfig()
+    obstacles: tuple[Cylinder, ...] = ()
+
+
+class FormationConfig(_Model):
+    """A circular formation of ``drones`` drones whose centre follows the trajectory.
+
+    Drone k sits at angle 2*pi*k/N + spin*t on a horizontal circle of ``radius_m``, at
+    altitude ``altitude_m`` + ``altitude_spread_m`` * sin(2*pi*k/N + phase). Each drone's
+    yaw is the path heading plus a wobble of ``yaw_wobble_deg`` amplitude at
+    ``yaw_wobble_hz`` with a per-drone phase, so which neighbours are visible changes.
+    """
+
+    drones: Annotated[int, Field(ge=1, le=64)] = 5
+    radius_m: PositiveFloat = 4.0
+    altitude_m: PositiveFloat = 1.5
+    altitude_spread_m: NonNegFloat = 0.5
+    spin_rad_s: float = 0.1
+    yaw_wobble_deg: Annotated[float, Field(ge=0.0, le=180.0)] = 60.0
+    yaw_wobble_hz: NonNegFloat = 0.1
+
+
+class TrajectoryConfig(_Model):
+    """Path of the formation centre: a straight line along +x with a lateral sine."""
+
+    start_m: tuple[float, float] = (-26.0, 0.0)
+    length_m: NonNegFloat = 52.0
+    lateral_amplitude_m: NonNegFloat = 2.0
+    lateral_period_s: PositiveFloat = 15.0
+
+
+class CameraConfig(_Model):
+    """Fisheye camera looking along the body +x axis; detections are bearings."""
+
+    fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 180.0
+    range_m: PositiveFloat = 15.0
+    bearing_noise: NonNegFloat = Field(
+        0.0035, description="std of the noise added per unit-vector component, then renormalised"
+    )
+    miss_prob: Probability = 0.05
+    fake_prob: Probability = Field(0.1, description="probability that an empty slot holds a fake")
+    slots: Annotated[int, Field(ge=0, le=256)] = 8
+
+
+class LedConfig(_Model):
+    """IR LEDs of the observed drone, emitting in a cone around its body -x axis."""
+
+    cone_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 150.0
+
+
+class UwbConfig(_Model):
+    """Ultra-wideband ranges between every pair of drones (they carry IDs)."""
+
+    noise_m: NonNegFloat = 0.05
+    dropout: Probability = 0.02
+    max_range_m: PositiveFloat = 30.0
+    nlos_bias_m: NonNegFloat = Field(0.2, description="mean positive bias when the line is blocked")
+
+
+class PvoConfig(_Model):
+    """Pseudo visual odometry: true increment per frame plus noise (per axis)."""
+
+    trans_noise_m: NonNegFloat = 0.1
+    rot_noise_deg: NonNegFloat = 1.0
+
+
+class SensorsConfig(_Model):
+    camera: CameraConfig = CameraConfig()
+    led: LedConfig = LedConfig()
+    uwb: UwbConfig = UwbConfig()
+    pvo: PvoConfig = PvoConfig()
+
+
+class PgoSettings(_Model):
+    """Pose-graph back-end settings (the scipy least-squares solver in each agent)."""
+
+    enabled: bool = True
+    huber_delta: PositiveFloat = Field(2.0, description="robust-loss threshold [sigma]")
+    max_nfev: Annotated[int, Field(ge=1, le=1000)] = 20
+    share_inflation: Annotated[float, Field(ge=1.0)] = Field(
+        3.0, description="variance factor on neighbours' shared estimates (double counting)"
+    )
+    use_shares: bool = True
+    use_ranges: bool = True
+
+
+class EstimatorSettings(_Model):
+    """Agent-side filter settings around the matcher and the PGO."""
+
+    init_noise_m: NonNegFloat = Field(
+        0.1, description="noise of the take-off plan the agents start from [m per axis]"
+    )
+    stale_after_frames: Annotated[int, Field(ge=1)] = 10
+
+
+class NetworkConfig(_Model):
+    """Zenoh topology. ``router``: the launcher hosts a router session on loopback and
+    every process is a client. ``peer``: every process is a peer listening on its own
+    loopback port and connecting to all the others (explicit endpoints, no scouting)."""
+
+    mode: Literal["router", "peer"] = "router"
+    router_endpoint: str | None = Field(
+        None, description="connect to this router instead of starting one (tcp/HOST:PORT)"
+    )
+    run_id: str | None = Field(None, description="key namespace of the run; default: random")
+    lockstep_timeout_s: PositiveFloat = 10.0
+    start_timeout_s: PositiveFloat = 60.0
+
+
+class FaultsConfig(_Model):
+    """Injected faults, all drawn from the scenario seed (reproducible)."""
+
+    packet_loss: Probability = Field(
+        0.0, description="probability that a message on a directed agent link is lost"
+    )
+
+
+class Scenario(_Model):
+    """One swarm run: world, formation, sensors, estimator, network and faults."""
+
+    name: str = Field("scenario", pattern=r"^[A-Za-z0-9_.-]+$")
+    description: str = ""
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    duration_s: PositiveFloat = 20.0
+    rate_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 10.0
+    mode: Literal["lockstep", "realtime"] = "lockstep"
+    matcher: str = "simple@0.99"
+    world: WorldConfig = WorldConfig()
+    formation: FormationConfig = FormationConfig()
+    trajectory: TrajectoryConfig = TrajectoryConfig()
+    sensors: SensorsConfig = SensorsConfig()
+    pgo: PgoSettings = PgoSettings()
+    estimator: EstimatorSettings = EstimatorSettings()
+    network: NetworkConfig = NetworkConfig()
+    faults: FaultsConfig = FaultsConfig()
+
+    @field_validator("matcher")
+    @classmethod
+    def _matcher(cls, v: str) -> str:
+        if not MATCHER_PATTERN.match(v):
+            raise ValueError("matcher must be 'none', 'simple@T' with 0 < T < 1, or 'learned'")
+        return v
+
+    @property
+    def n_drones(self) -> int:
+        return self.formation.drones
+
+    @property
+    def n_frames(self) -> int:
+        return max(1, int(round(self.duration_s * self.rate_hz)))
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+def _format_validation(path: str, err: ValidationError) -> str:
+    lines = [f"{path}: invalid scenario ({err.error_count()} problem(s))"]
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key (check the spelling; see docs/scenarios.md for the schema)"
+        got = e.get("input")
+        got_s = "" if e["type"] == "missing" or isinstance(got, dict) else f" (got {got!r})"
+        lines.append(f"  - {loc}: {msg}{got_s}")
+    return "\n".join(lines)
+
+
+def parse_scalar(text: str) -> Any:
+    """Parse a ``--set`` value as YAML (``7`` -> int, ``0.3`` -> float, ``[1, 2]`` -> list)."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str], origin: str) -> dict[str, Any]:
+    """Apply ``a.b=value`` overrides to a raw scenario mapping (before validation)."""
+    out: dict[str, Any] = dict(data)
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ScenarioError(f"{origin}: --set {item!r}: expected KEY=VALUE, e.g. seed=7")
+        parts = key.strip().split(".")
+        node = out
+        for p in parts[:-1]:
+            child = node.get(p)
+            child = dict(child) if isinstance(child, dict) else {}
+            node[p] = child
+            node = child
+        node[parts[-1]] = parse_scalar(value)
+    return out
+
+
+def scenario_from_dict(data: Any, origin: str = "<scenario>") -> Scenario:
+    """Validate a raw mapping into a :class:`Scenario` or raise :class:`ScenarioError`."""
+    if not isinstance(data, dict):
+        kind = "empty" if data is None else f"a {type(data).__name__}"
+        raise ScenarioError(f"{origin}: a scenario must be a YAML mapping of keys, got {kind}")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as err:
+        raise ScenarioError(_format_validation(origin, err)) from None
+
+
+def read_scenario_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a scenario file into a raw mapping; errors name the file and the line."""
+    p = Path(path)
+    if not p.is_file():
+        raise ScenarioError(f"{p}: no such scenario file (give a path to a .yaml file)")
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ScenarioError(f"{p}: not valid YAML{where}: {err}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{p}: not a UTF-8 text file") from None
+    if not isinstance(data, dict):
+        kind = "empty" if data is None else f"a {type(data).__name__}"
+        raise ScenarioError(f"{p}: a scenario must be a YAML mapping of keys, got {kind}")
+    return data
+
+
+def load_scenario(path: str | Path, overrides: list[str] | None = None) -> Scenario:
+    """Load, override (``a.b=value``) and validate a scenario file."""
+    data = read_scenario_yaml(path)
+    origin = str(path)
+    if overrides:
+        data = apply_overrides(data, overrides, origin)
+        origin = f"{path} (with --set {' '.join(overrides)})"
+    return scenario_from_dict(data, origin)
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    """The fully resolved scenario as YAML (every default written out)."""
+    return yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False)
