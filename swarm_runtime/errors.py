@@ -19,3 +19,7 @@ class MessageError(SwarmError):
 
 class LaunchError(SwarmError):
     """A swarm could not be started or did not finish."""
+
+
+class ReportError(SwarmError):
+    """A run directory cannot be turned into a report (a file is missing or unreadable)."""

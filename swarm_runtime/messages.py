@@ -14,6 +14,7 @@ frame]; bearings are unit vectors in the observer's body frame.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -80,6 +81,8 @@ class PosesMsg:
     ids: np.ndarray  # (K,) target ids
     t: np.ndarray  # (K, 3) t_i_j [m; sender body frame]
     var: np.ndarray  # (K,) isotropic variance [m^2]
+    # (K,) bool: target matched to a detection by the sender this frame; (0,) = not given
+    observed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,7 @@ class TelemetryMsg:
     frame: int
     drone: int
     t_est: np.ndarray  # (N, 3) estimated t_i_j for every j (row of self is 0) [m]
+    var: np.ndarray  # (N,) isotropic variance of t_est [m^2] (0 for self)
     assignment: np.ndarray  # (N,) detection index matched to each j, -1 if none
     latency_ms: float
     comm: dict[str, list[int]] = field(default_factory=dict)  # topic -> [txB, txN, rxB, rxN]
@@ -120,21 +124,62 @@ def encode(msg: Message) -> bytes:
     """Encode a message to its wire bytes."""
     v = SCHEMA_VERSION
     if isinstance(msg, SensorsMsg):
-        return _pack([v, KIND_SENSORS, msg.frame, msg.time_s, msg.drone, _arr(msg.pvo, F64),
-                      [int(i) for i in msg.range_ids], _arr(msg.ranges_m, F32),
-                      _arr(msg.bearings, F32)])
+        return _pack(
+            [
+                v,
+                KIND_SENSORS,
+                msg.frame,
+                msg.time_s,
+                msg.drone,
+                _arr(msg.pvo, F64),
+                [int(i) for i in msg.range_ids],
+                _arr(msg.ranges_m, F32),
+                _arr(msg.bearings, F32),
+            ]
+        )
     if isinstance(msg, TruthMsg):
-        return _pack([v, KIND_TRUTH, msg.frame, msg.time_s, _arr(msg.poses_w, F64),
-                      [[int(x) for x in lab] for lab in msg.labels]])
+        return _pack(
+            [
+                v,
+                KIND_TRUTH,
+                msg.frame,
+                msg.time_s,
+                _arr(msg.poses_w, F64),
+                [[int(x) for x in lab] for lab in msg.labels],
+            ]
+        )
     if isinstance(msg, PvoMsg):
         return _pack([v, KIND_PVO, msg.frame, msg.drone, _arr(msg.pvo, F32)])
     if isinstance(msg, PosesMsg):
-        return _pack([v, KIND_POSES, msg.frame, msg.drone, [int(i) for i in msg.ids],
-                      _arr(msg.t, F32), _arr(msg.var, F32)])
+        return _pack(
+            [
+                v,
+                KIND_POSES,
+                msg.frame,
+                msg.drone,
+                [int(i) for i in msg.ids],
+                _arr(msg.t, F32),
+                _arr(msg.var, F32),
+                np.packbits(np.asarray(msg.observed, dtype=bool)).tobytes(),
+                int(np.asarray(msg.observed).size),
+            ]
+        )
     if isinstance(msg, TelemetryMsg):
-        return _pack([v, KIND_TELEMETRY, msg.frame, msg.drone, _arr(msg.t_est, F64),
-                      _arr(msg.assignment, I16), float(msg.latency_ms), msg.comm,
-                      msg.rejected, msg.missing])
+        return _pack(
+            [
+                v,
+                KIND_TELEMETRY,
+                msg.frame,
+                msg.drone,
+                _arr(msg.t_est, F64),
+                _arr(msg.var, F32),
+                _arr(msg.assignment, I16),
+                float(msg.latency_ms),
+                msg.comm,
+                msg.rejected,
+                msg.missing,
+            ]
+        )
     if isinstance(msg, ControlMsg):
         return _pack([v, KIND_CONTROL, msg.command, msg.frame])
     raise TypeError(f"not a message: {type(msg).__name__}")
@@ -176,13 +221,19 @@ def _fields(payload: bytes) -> list[Any]:
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise MessageError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
     try:
-        f = msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True,
-                            max_bin_len=MAX_PAYLOAD_BYTES, max_array_len=4096, max_map_len=64)
+        f = msgpack.unpackb(
+            bytes(payload),
+            raw=False,
+            strict_map_key=True,
+            max_bin_len=MAX_PAYLOAD_BYTES,
+            max_array_len=4096,
+            max_map_len=64,
+        )
     except Exception as err:  # msgpack raises several unrelated types
         raise MessageError(f"not msgpack: {type(err).__name__}") from None
     if not isinstance(f, list) or len(f) < 2:
         raise MessageError("payload must be a msgpack array [version, kind, ...]")
-    if f[0] != SCHEMA_VERSION:
+    if isinstance(f[0], bool) or not isinstance(f[0], int) or f[0] != SCHEMA_VERSION:
         raise MessageError(f"schema version {f[0]!r}, expected {SCHEMA_VERSION}")
     return f
 
@@ -199,10 +250,14 @@ def _decode_sensors(f: list[Any]) -> SensorsMsg:
         raise MessageError("bearings must be D x 3 float32, D <= 256")
     d = len(f[8]) // 12
     return SensorsMsg(
-        frame=_int(f[2], "frame", 0, 2**31), time_s=_float(f[3], "time_s"),
-        drone=_int(f[4], "drone", 0, MAX_DRONES - 1), pvo=_array(f[5], F64, (6,), "pvo"),
-        range_ids=ids, ranges_m=_array(f[7], F32, (len(ids),), "ranges_m").astype(float),
-        bearings=_array(f[8], F32, (d, 3), "bearings").astype(float))
+        frame=_int(f[2], "frame", 0, 2**31),
+        time_s=_float(f[3], "time_s"),
+        drone=_int(f[4], "drone", 0, MAX_DRONES - 1),
+        pvo=_array(f[5], F64, (6,), "pvo"),
+        range_ids=ids,
+        ranges_m=_array(f[7], F32, (len(ids),), "ranges_m").astype(float),
+        bearings=_array(f[8], F32, (d, 3), "bearings").astype(float),
+    )
 
 
 def _decode_truth(f: list[Any]) -> TruthMsg:
@@ -215,44 +270,69 @@ def _decode_truth(f: list[Any]) -> TruthMsg:
         if not isinstance(lab, list) or len(lab) > MAX_DETECTIONS:
             raise MessageError("labels: each entry must be a list of at most 256 ids")
         labels.append(np.array([_int(x, "label", -1, n - 1) for x in lab], dtype=np.int64))
-    return TruthMsg(frame=_int(f[2], "frame", 0, 2**31), time_s=_float(f[3], "time_s"),
-                    poses_w=_array(f[4], F64, (n, 6), "poses_w"), labels=tuple(labels))
+    return TruthMsg(
+        frame=_int(f[2], "frame", 0, 2**31),
+        time_s=_float(f[3], "time_s"),
+        poses_w=_array(f[4], F64, (n, 6), "poses_w"),
+        labels=tuple(labels),
+    )
 
 
 def _decode_pvo(f: list[Any]) -> PvoMsg:
     _expect(f, 5, "pvo")
-    return PvoMsg(frame=_int(f[2], "frame", 0, 2**31),
-                  drone=_int(f[3], "drone", 0, MAX_DRONES - 1),
-                  pvo=_array(f[4], F32, (6,), "pvo").astype(float))
+    return PvoMsg(
+        frame=_int(f[2], "frame", 0, 2**31),
+        drone=_int(f[3], "drone", 0, MAX_DRONES - 1),
+        pvo=_array(f[4], F32, (6,), "pvo").astype(float),
+    )
 
 
 def _decode_poses(f: list[Any]) -> PosesMsg:
-    _expect(f, 7, "poses")
+    _expect(f, 9, "poses")
     ids = _ids(f[4], "ids", MAX_DRONES)
     k = len(ids)
-    return PosesMsg(frame=_int(f[2], "frame", 0, 2**31),
-                    drone=_int(f[3], "drone", 0, MAX_DRONES - 1), ids=ids,
-                    t=_array(f[5], F32, (k, 3), "t").astype(float),
-                    var=_array(f[6], F32, (k,), "var").astype(float))
+    n_obs = _int(f[8], "observed count", 0, k)
+    if n_obs not in (0, k) or not isinstance(f[7], bytes) or len(f[7]) != (n_obs + 7) // 8:
+        raise MessageError(f"observed must be a packed bit field of 0 or {k} flags")
+    observed = np.unpackbits(np.frombuffer(f[7], dtype=np.uint8), count=n_obs).astype(bool)
+    return PosesMsg(
+        frame=_int(f[2], "frame", 0, 2**31),
+        drone=_int(f[3], "drone", 0, MAX_DRONES - 1),
+        ids=ids,
+        t=_array(f[5], F32, (k, 3), "t").astype(float),
+        var=_array(f[6], F32, (k,), "var").astype(float),
+        observed=observed,
+    )
 
 
 def _decode_telemetry(f: list[Any]) -> TelemetryMsg:
-    _expect(f, 10, "telemetry")
+    _expect(f, 11, "telemetry")
     if not isinstance(f[4], bytes) or len(f[4]) % 24 or len(f[4]) > MAX_DRONES * 24:
         raise MessageError("t_est must be N x 3 float64")
     n = len(f[4]) // 24
-    comm = f[7]
+    assignment = _array(f[6], I16, (n,), "assignment").astype(np.int64)
+    if np.any((assignment < -1) | (assignment >= MAX_DETECTIONS)):
+        raise MessageError(f"assignment must be -1 or a detection index < {MAX_DETECTIONS}")
+    comm = f[8]
     if not isinstance(comm, dict) or not all(
-        isinstance(k, str) and isinstance(v, list) and len(v) == 4
-        and all(isinstance(x, int) and x >= 0 for x in v) for k, v in comm.items()
+        isinstance(k, str)
+        and isinstance(v, list)
+        and len(v) == 4
+        and all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v)
+        for k, v in comm.items()
     ):
         raise MessageError("comm must map topic -> [txB, txN, rxB, rxN] counts")
     return TelemetryMsg(
-        frame=_int(f[2], "frame", 0, 2**31), drone=_int(f[3], "drone", 0, MAX_DRONES - 1),
+        frame=_int(f[2], "frame", 0, 2**31),
+        drone=_int(f[3], "drone", 0, MAX_DRONES - 1),
         t_est=_array(f[4], F64, (n, 3), "t_est"),
-        assignment=_array(f[5], I16, (n,), "assignment").astype(np.int64),
-        latency_ms=_float(f[6], "latency_ms"), comm=comm,
-        rejected=_int(f[8], "rejected", 0, 2**62), missing=_int(f[9], "missing", 0, 2**62))
+        var=_array(f[5], F32, (n,), "var").astype(float),
+        assignment=assignment,
+        latency_ms=_float(f[7], "latency_ms"),
+        comm=comm,
+        rejected=_int(f[9], "rejected", 0, 2**62),
+        missing=_int(f[10], "missing", 0, 2**62),
+    )
 
 
 def _decode_control(f: list[Any]) -> ControlMsg:
@@ -262,16 +342,21 @@ def _decode_control(f: list[Any]) -> ControlMsg:
     return ControlMsg(command=f[2], frame=_int(f[3], "frame", 0, 2**31))
 
 
-_DECODERS = {
-    KIND_SENSORS: _decode_sensors, KIND_TRUTH: _decode_truth, KIND_PVO: _decode_pvo,
-    KIND_POSES: _decode_poses, KIND_TELEMETRY: _decode_telemetry, KIND_CONTROL: _decode_control,
+_DECODERS: dict[int, Callable[[list[Any]], Message]] = {
+    KIND_SENSORS: _decode_sensors,
+    KIND_TRUTH: _decode_truth,
+    KIND_PVO: _decode_pvo,
+    KIND_POSES: _decode_poses,
+    KIND_TELEMETRY: _decode_telemetry,
+    KIND_CONTROL: _decode_control,
 }
 
 
 def decode(payload: bytes, expect: type | None = None) -> Message:
     """Decode and validate wire bytes; ``expect`` restricts the accepted message type."""
     f = _fields(payload)
-    dec = _DECODERS.get(f[1]) if isinstance(f[1], int) else None
+    known = isinstance(f[1], int) and not isinstance(f[1], bool)
+    dec = _DECODERS.get(f[1]) if known else None
     if dec is None:
         raise MessageError(f"unknown message kind {f[1]!r}")
     msg = dec(f)

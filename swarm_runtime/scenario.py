@@ -23,11 +23,13 @@ Probability = Annotated[float, Field(ge=0.0, le=1.0)]
 PositiveFloat = Annotated[float, Field(gt=0.0)]
 NonNegFloat = Annotated[float, Field(ge=0.0)]
 
-MATCHER_PATTERN = re.compile(r"^(none|learned|simple@(0?\.\d+))$")
+MATCHER_PATTERN = re.compile(r"^(none|learned|simple@(0?\.\d*[1-9]\d*))$")  # 0 < T < 1
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # allow_inf_nan=False: every number must be finite (an infinite duration has no frame
+    # count); the one exception is huber_delta, where inf disables the robust loss.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Cylinder(_Model):
@@ -45,7 +47,7 @@ class ForestConfig(_Model):
     count: Annotated[int, Field(ge=0, le=5000)] = 0
     radius_m: tuple[PositiveFloat, PositiveFloat] = (0.15, 0.4)
     clearance_m: NonNegFloat = Field(
-        1.0, description="no tree centre closer than this to any drone's path [m]"
+        default=1.0, description="no tree centre closer than this to any drone's path [m]"
     )
 
     @field_validator("radius_m")
@@ -97,10 +99,13 @@ class CameraConfig(_Model):
     fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 180.0
     range_m: PositiveFloat = 15.0
     bearing_noise: NonNegFloat = Field(
-        0.0035, description="std of the noise added per unit-vector component, then renormalised"
+        default=0.0035,
+        description="std of the noise added per unit-vector component, then renormalised",
     )
     miss_prob: Probability = 0.05
-    fake_prob: Probability = Field(0.1, description="probability that an empty slot holds a fake")
+    fake_prob: Probability = Field(
+        default=0.1, description="probability that an empty slot holds a fake"
+    )
     slots: Annotated[int, Field(ge=0, le=256)] = 8
 
 
@@ -116,7 +121,9 @@ class UwbConfig(_Model):
     noise_m: NonNegFloat = 0.05
     dropout: Probability = 0.02
     max_range_m: PositiveFloat = 30.0
-    nlos_bias_m: NonNegFloat = Field(0.2, description="mean positive bias when the line is blocked")
+    nlos_bias_m: NonNegFloat = Field(
+        default=0.2, description="mean positive bias when the line is blocked"
+    )
 
 
 class PvoConfig(_Model):
@@ -137,10 +144,12 @@ class PgoSettings(_Model):
     """Pose-graph back-end settings (the scipy least-squares solver in each agent)."""
 
     enabled: bool = True
-    huber_delta: PositiveFloat = Field(2.0, description="robust-loss threshold [sigma]")
+    huber_delta: Annotated[PositiveFloat, Field(allow_inf_nan=True)] = Field(
+        default=2.0, description="robust-loss threshold [sigma]; .inf disables the robust loss"
+    )
     max_nfev: Annotated[int, Field(ge=1, le=1000)] = 20
     share_inflation: Annotated[float, Field(ge=1.0)] = Field(
-        3.0, description="variance factor on neighbours' shared estimates (double counting)"
+        default=3.0, description="variance factor on neighbours' shared estimates (double counting)"
     )
     use_shares: bool = True
     use_ranges: bool = True
@@ -150,7 +159,7 @@ class EstimatorSettings(_Model):
     """Agent-side filter settings around the matcher and the PGO."""
 
     init_noise_m: NonNegFloat = Field(
-        0.1, description="noise of the take-off plan the agents start from [m per axis]"
+        default=0.1, description="noise of the take-off plan the agents start from [m per axis]"
     )
     stale_after_frames: Annotated[int, Field(ge=1)] = 10
 
@@ -162,9 +171,11 @@ class NetworkConfig(_Model):
 
     mode: Literal["router", "peer"] = "router"
     router_endpoint: str | None = Field(
-        None, description="connect to this router instead of starting one (tcp/HOST:PORT)"
+        default=None, description="connect to this router instead of starting one (tcp/HOST:PORT)"
     )
-    run_id: str | None = Field(None, description="key namespace of the run; default: random")
+    run_id: str | None = Field(
+        default=None, description="key namespace of the run; default: random"
+    )
     lockstep_timeout_s: PositiveFloat = 10.0
     start_timeout_s: PositiveFloat = 60.0
 
@@ -173,14 +184,14 @@ class FaultsConfig(_Model):
     """Injected faults, all drawn from the scenario seed (reproducible)."""
 
     packet_loss: Probability = Field(
-        0.0, description="probability that a message on a directed agent link is lost"
+        default=0.0, description="probability that a message on a directed agent link is lost"
     )
 
 
 class Scenario(_Model):
     """One swarm run: world, formation, sensors, estimator, network and faults."""
 
-    name: str = Field("scenario", pattern=r"^[A-Za-z0-9_.-]+$")
+    name: str = Field(default="scenario", pattern=r"^[A-Za-z0-9_.-]+$")
     description: str = ""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     duration_s: PositiveFloat = 20.0
@@ -199,7 +210,7 @@ class Scenario(_Model):
     @field_validator("matcher")
     @classmethod
     def _matcher(cls, v: str) -> str:
-        if not MATCHER_PATTERN.match(v):
+        if not MATCHER_PATTERN.fullmatch(v):  # fullmatch: "$" alone accepts a trailing "\n"
             raise ValueError("matcher must be 'none', 'simple@T' with 0 < T < 1, or 'learned'")
         return v
 

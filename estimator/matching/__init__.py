@@ -54,8 +54,7 @@ def parse_matcher_spec(spec: str) -> MatcherSpec:
             threshold = float(value)
         except ValueError:
             raise ValueError(
-                f"matcher spec {spec!r}: threshold {value!r} is not a number; "
-                f"accepted: {_ACCEPTED}"
+                f"matcher spec {spec!r}: threshold {value!r} is not a number; accepted: {_ACCEPTED}"
             ) from None
         if not 0.0 < threshold < 1.0:
             raise ValueError(

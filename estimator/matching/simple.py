@@ -42,9 +42,8 @@ class SimpleMatcher:
         best = np.argmax(cos, axis=1)
         best_cos = cos[np.arange(inp.n_priors), best]
         valid = (best_cos > self.threshold) & np.isfinite(inp.ranges_m)
-        position = np.where(
-            valid[:, None], inp.ranges_m[:, None] * bearings[best], inp.prior_t
-        )
+        ranges = np.where(valid, inp.ranges_m, 0.0)  # no inf * 0 for rejected pairs
+        position = np.where(valid[:, None], ranges[:, None] * bearings[best], inp.prior_t)
         variance = np.clip(
             (1.0 - best_cos) * VARIANCE_PER_COS_M2, MIN_VARIANCE_M2, UNMATCHED_VARIANCE_M2
         )

@@ -23,7 +23,16 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.optimize import least_squares
 
 from estimator.geometry import so3_exp
-from estimator.pgo.factors import detection_factor, prior_factor, range_factor, share_factor
+from estimator.pgo.factors import (
+    PointEval,
+    PriorEval,
+    RangeEval,
+    ShareEval,
+    detection_factor,
+    prior_factor,
+    range_factor,
+    share_factor,
+)
 
 _ROBUST_METHODS = ("trf", "dogbox")
 
@@ -54,6 +63,8 @@ class PoseGraph:
     share_dst: (S,) variable index of target j, or -1 for the reference drone k.
     share_t: (S, 3) neighbour i's estimate of t_i_j [m; neighbour i's body frame].
     share_var: (S,) isotropic variance of share_t [m^2].
+    prior_lever: (P, 3) each neighbour's odometry step in its frame at t [m] (see
+        :func:`estimator.pgo.factors.prior_factor`); zeros = a plain position prior.
     """
 
     prior_R: np.ndarray
@@ -70,6 +81,7 @@ class PoseGraph:
     share_dst: np.ndarray
     share_t: np.ndarray
     share_var: np.ndarray
+    prior_lever: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         p = np.asarray(self.prior_t).reshape(-1, 3).shape[0]
@@ -89,6 +101,9 @@ class PoseGraph:
             "share_dst": _f(self.share_dst, (s,)).astype(np.int64),
             "share_t": _f(self.share_t, (s, 3)),
             "share_var": _f(self.share_var, (s,)),
+            "prior_lever": np.zeros((p, 3))
+            if self.prior_lever is None
+            else _f(self.prior_lever, (p, 3)),
         }
         for name, value in fields.items():
             object.__setattr__(self, name, value)
@@ -151,6 +166,12 @@ def masked_huber(mask: np.ndarray, delta: float) -> Callable[[np.ndarray], np.nd
     """scipy loss callable: Huber (threshold delta on the whitened residual) where mask is True.
 
     mask: (m,) bool, residuals to robustify. The callable maps z = r^2 (m,) to rho (3, m).
+
+    rho[2] (the second derivative) is reported as 0, as Ceres does for concave losses:
+    scipy scales each Jacobian row by sqrt(rho' + 2 rho'' z), which is exactly 0 in Huber's
+    linear region, so every residual beyond delta would carry no curvature (slow trust-region
+    convergence from a far prior) and no information in the posterior covariance (a jump
+    at delta). With rho'' = 0 the rows are scaled by sqrt(rho') (IRLS weights).
     """
 
     def loss(z: np.ndarray) -> np.ndarray:
@@ -160,7 +181,6 @@ def masked_huber(mask: np.ndarray, delta: float) -> Callable[[np.ndarray], np.nd
         sz = np.sqrt(z[out])
         rho[0, out] = 2.0 * delta * sz - delta * delta
         rho[1, out] = delta / sz
-        rho[2, out] = -0.5 * delta / (z[out] * sz)
         return rho
 
     return loss
@@ -194,14 +214,14 @@ class _Problem:
         xb = x.reshape(-1, 6)
         return xb[:, :3], xb[:, 3:]
 
-    def _evals(self, x: np.ndarray):  # type: ignore[no-untyped-def]
+    def _evals(self, x: np.ndarray) -> tuple[PriorEval, PointEval, RangeEval, ShareEval]:
         g = self.g
         phi, t = self._unpack(x)
         t_dst = np.zeros((g.share_src.size, 3))
         t_dst[self.has_dst] = t[g.share_dst[self.has_dst]]
         src = g.share_src
         return (
-            prior_factor(phi, t, g.prior_t, self.sig_r, self.sig_t),
+            prior_factor(phi, t, g.prior_t, self.sig_r, self.sig_t, g.prior_R, g.prior_lever),
             detection_factor(t[g.obs_idx], g.obs_t, self.sig_o),
             range_factor(t[g.range_idx], g.range_m, self.sig_d),
             share_factor(g.prior_R[src], phi[src], t[src], t_dst, g.share_t, self.sig_s),
@@ -217,6 +237,10 @@ class _Problem:
         J = np.zeros((self.n_res, x.size))
         diag = np.arange(x.size)
         J[diag, diag] = pr.jac_diag.ravel()
+        p = self.g.n_vars
+        a3 = np.arange(3)
+        rows = 6 * np.arange(p)[:, None] + 3 + a3
+        J[rows[:, :, None], (rows - 3)[:, None, :]] = pr.jac_t_phi
         J[self.obs_rows[:, :, None], self.obs_cols[:, None, :]] = ob.jac_t
         J[self.rng_rows[:, None], self.rng_cols] = rg.jac_t
         J[self.sh_rows[:, :, None], self.sh_phi_cols[:, None, :]] = sh.jac_phi_i

@@ -1,0 +1,135 @@
+"""The agent's per-frame logic without any I/O: messages in, messages out.
+
+The networked agent (:mod:`agents.agent`) and offline drivers run this same code, so a
+networked lockstep run and an in-process run of one scenario give identical estimates.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.neighbours import NeighbourTable, pvo_to_pose
+from estimator.geometry import so3_exp
+from estimator.local import EstimatorConfig, FrameEstimate, FrameInput, LocalEstimator, Share
+from estimator.matching import Matcher, build_matcher, parse_matcher_spec
+from estimator.pgo import PgoConfig
+from estimator.propagation import ProcessNoise
+from swarm_runtime.messages import PosesMsg, PvoMsg, SensorsMsg
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.world.trajectory import planned_initial_poses
+
+INIT_ROT_SIGMA_RAD = float(np.deg2rad(1.0))  # [rad] take-off plan heading uncertainty
+
+
+def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) -> EstimatorConfig:
+    """The estimator settings of ``drone`` from the scenario (``pgo`` overrides it)."""
+    s = scenario
+    return EstimatorConfig(
+        n_drones=s.n_drones,
+        self_id=drone,
+        noise=ProcessNoise(
+            trans_sigma_m=s.sensors.pvo.trans_noise_m,
+            rot_sigma_rad=float(np.deg2rad(s.sensors.pvo.rot_noise_deg)),
+        ),
+        uwb_sigma_m=s.sensors.uwb.noise_m,
+        use_observations=s.matcher != "none",
+        pgo_enabled=s.pgo.enabled if pgo is None else pgo,
+        use_ranges=s.pgo.use_ranges,
+        use_shares=s.pgo.use_shares,
+        share_inflation=s.pgo.share_inflation,
+        prior_inflation=float(__import__("os").environ.get("PI", "1")),
+        pgo=PgoConfig(huber_delta=s.pgo.huber_delta, max_nfev=s.pgo.max_nfev),
+    )
+
+
+def initial_state(scenario: Scenario, drone: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Take-off plan relative poses with seeded noise: (N,4,4) T_i_j, (N,) var_t, var_r."""
+    n = scenario.n_drones
+    T_W = planned_initial_poses(scenario)
+    T_W_i_inv = np.linalg.inv(T_W[drone])
+    rng = np.random.default_rng([scenario.seed, 7919, drone])
+    sigma = scenario.estimator.init_noise_m
+    T = T_W_i_inv[None] @ T_W
+    T[:, :3, 3] += rng.normal(0.0, sigma, (n, 3))
+    T[:, :3, :3] = T[:, :3, :3] @ so3_exp(rng.normal(0.0, INIT_ROT_SIGMA_RAD, (n, 3)))
+    T[drone] = np.eye(4)
+    var_t = np.full(n, max(sigma**2, 1e-4))
+    var_r = np.full(n, INIT_ROT_SIGMA_RAD**2)
+    return T, var_t, var_r
+
+
+def make_matcher(scenario: Scenario) -> Matcher:
+    return build_matcher(parse_matcher_spec(scenario.matcher))
+
+
+@dataclass(frozen=True)
+class FrameOutput:
+    """What one frame produced: the poses to share and the full estimate."""
+
+    poses: PosesMsg
+    estimate: FrameEstimate
+
+
+class AgentCore:
+    """Drone ``drone``'s estimator fed with decoded messages."""
+
+    def __init__(self, scenario: Scenario, drone: int, pgo: bool | None = None) -> None:
+        self.scenario = scenario
+        self.drone = drone
+        self.neighbours = NeighbourTable(scenario.n_drones, drone)
+        T, var_t, var_r = initial_state(scenario, drone)
+        config = estimator_config(scenario, drone, pgo)
+        self.estimator = LocalEstimator(config, make_matcher(scenario), T, var_t, var_r)
+        self.sensors: SensorsMsg | None = None
+
+    def on_sensors(self, msg: SensorsMsg) -> PvoMsg:
+        """Store the frame's sensors; return the PVO increment to publish at once."""
+        self.sensors = msg
+        return PvoMsg(frame=msg.frame, drone=self.drone, pvo=msg.pvo.astype(np.float32))
+
+    def estimate(self) -> FrameOutput:
+        """Run the estimator on the stored frame with whatever neighbours' data arrived."""
+        msg = self.sensors
+        if msg is None:
+            raise RuntimeError("estimate() called before on_sensors()")
+        n = self.scenario.n_drones
+        dT_others, fresh = self.neighbours.increments(msg.frame)
+        ranges = np.full(n, np.nan)
+        ids = msg.range_ids
+        ok = (ids >= 0) & (ids < n) & (ids != self.drone)
+        ranges[ids[ok]] = msg.ranges_m[ok]
+        shares = tuple(
+            Share(
+                src=p.drone,
+                ids=p.ids,
+                t=p.t,
+                var=p.var,
+                observed=p.observed if p.observed.size else np.ones(p.ids.size, dtype=bool),
+            )
+            for p in self.neighbours.shares(msg.frame)
+        )
+        est = self.estimator.step(
+            FrameInput(
+                dT_self=pvo_to_pose(msg.pvo),
+                dT_others=dT_others,
+                fresh=fresh,
+                ranges_m=ranges,
+                bearings=msg.bearings,
+                shares=shares,
+            )
+        )
+        others = self.estimator.others
+        poses = PosesMsg(
+            frame=msg.frame,
+            drone=self.drone,
+            ids=others.copy(),
+            t=est.t_i_j[others].astype(np.float32),
+            var=est.var_t[others].astype(np.float32),
+            observed=est.assignment[others] >= 0,
+        )
+        return FrameOutput(poses=poses, estimate=est)
+
+
+__all__ = ["AgentCore", "FrameOutput", "estimator_config", "initial_state"]

@@ -1,0 +1,68 @@
+"""Per-neighbour bookkeeping: last odometry increment, freshness, last shared estimate."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from estimator.geometry import pose_from_rotvec
+from swarm_runtime.messages import PosesMsg, PvoMsg
+
+
+def pvo_to_pose(pvo: np.ndarray) -> np.ndarray:
+    """(6,) [rotvec rad, t m] increment -> (4, 4) pose of the body at t in its frame at t-1."""
+    p = np.asarray(pvo, dtype=float)
+    return pose_from_rotvec(p[:3], p[3:])
+
+
+@dataclass
+class Neighbour:
+    """What drone i knows about neighbour j from the network."""
+
+    drone: int
+    last_dT: np.ndarray = field(default_factory=lambda: np.eye(4))
+    last_pvo_frame: int = -1
+    share: PosesMsg | None = None
+    alive: bool = True
+
+    def stale_frames(self, frame: int) -> int:
+        """Frames since the last increment arrived (0 = fresh this frame)."""
+        return frame - self.last_pvo_frame if self.last_pvo_frame >= 0 else frame + 1
+
+
+class NeighbourTable:
+    """Neighbours of drone ``self_id`` among ``n`` drones."""
+
+    def __init__(self, n: int, self_id: int) -> None:
+        self.n = n
+        self.self_id = self_id
+        self.table = {j: Neighbour(j) for j in range(n) if j != self_id}
+
+    def on_pvo(self, msg: PvoMsg) -> None:
+        nb = self.table.get(msg.drone)
+        if nb is not None and msg.frame >= nb.last_pvo_frame:
+            nb.last_dT = pvo_to_pose(msg.pvo)
+            nb.last_pvo_frame = msg.frame
+
+    def on_poses(self, msg: PosesMsg) -> None:
+        nb = self.table.get(msg.drone)
+        if nb is not None and (nb.share is None or msg.frame >= nb.share.frame):
+            nb.share = msg
+
+    def increments(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 4, 4) increments for ``frame`` (held where lost) and (N,) bool fresh."""
+        dT = np.tile(np.eye(4), (self.n, 1, 1))
+        fresh = np.ones(self.n, dtype=bool)
+        for j, nb in self.table.items():
+            fresh[j] = nb.last_pvo_frame == frame
+            dT[j] = nb.last_dT
+        return dT, fresh
+
+    def shares(self, frame: int) -> list[PosesMsg]:
+        """Neighbours' estimates made at frame ``frame`` - 1 (older ones are not used)."""
+        out = [nb.share for nb in self.table.values() if nb.share is not None]
+        return [s for s in out if s.frame == frame - 1]
+
+    def stale_count(self, frame: int, after: int) -> int:
+        return sum(nb.stale_frames(frame) > after for nb in self.table.values())

@@ -1,0 +1,20 @@
+# demo: the quick showcase run (a few seconds of compute).
+# Tests: the whole pipeline end to end with every sensor on and default noise: PVO drift,
+# UWB ranges, camera detections with misses and fakes, a light forest (40 trees in the
+# default 70 x 30 m area) that blocks a sight line now and then.
+# Expect: mostly line-of-sight; relative-pose errors settle at a few decimetres; fakes in
+# roughly a third to a half of the drone-frames (8 slots, at most 4 real neighbours).
+name: demo
+description: five drones, light forest, default sensors
+seed: 1
+duration_s: 20
+rate_hz: 10
+world:
+  forest:
+    count: 40
+formation:
+  drones: 5
+  radius_m: 4.0
+trajectory:
+  start_m: [-20, 0]
+  length_m: 40

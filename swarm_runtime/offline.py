@@ -1,0 +1,109 @@
+"""The whole swarm in one process, without Zenoh: same agent code, driven in lockstep.
+
+Every message still goes through :func:`~swarm_runtime.messages.encode` /
+:func:`~swarm_runtime.messages.decode` (float32 on the wire) and through the same seeded
+loss decisions and meter accounting as the networked run, so a lockstep networked run and
+an offline run of one scenario produce the same estimates. Used for fast evaluation and to
+check the networked path against.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from agents.core import AgentCore
+from swarm_runtime import keys
+from swarm_runtime.faults import LinkLoss
+from swarm_runtime.feed import sensor_messages, truth_message
+from swarm_runtime.messages import PosesMsg, PvoMsg, SensorsMsg, TelemetryMsg, decode, encode
+from swarm_runtime.metering import Meter
+from swarm_runtime.recorder import Recorder
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.world import World
+
+OFFLINE_RUN_ID = "offline"
+
+
+def _roundtrip(msg: PvoMsg | PosesMsg | SensorsMsg) -> tuple[bytes, object]:
+    payload = encode(msg)
+    return payload, decode(payload)
+
+
+def run_offline(
+    scenario: Scenario,
+    run_dir: Path,
+    pgo: bool,
+    run_id: str = OFFLINE_RUN_ID,
+    on_frame: Callable[[int, Recorder], None] | None = None,
+) -> Recorder:
+    """Simulate and estimate the scenario in-process; write the run directory."""
+    n = scenario.n_drones
+    rec = Recorder(run_dir, scenario, pgo, network="offline")
+    cores = [AgentCore(scenario, i, pgo) for i in range(n)]
+    meters = [Meter() for _ in range(n)]
+    loss = LinkLoss(scenario.seed, scenario.faults.packet_loss)
+    prev_poses: list[tuple[bytes, PosesMsg]] = []
+    t0 = time.perf_counter()
+    for wf in World(scenario).frames():
+        rec.on_truth(truth_message(wf))
+        pvos: list[tuple[bytes, PvoMsg]] = []
+        for i, smsg in enumerate(sensor_messages(wf)):
+            payload, decoded = _roundtrip(smsg)
+            meters[i].rx(keys.TOPIC_SENSORS, keys.sensors(run_id, i), len(payload))
+            assert isinstance(decoded, SensorsMsg)
+            pvo = cores[i].on_sensors(decoded)
+            p_payload, p_dec = _roundtrip(pvo)
+            assert isinstance(p_dec, PvoMsg)
+            meters[i].tx(keys.TOPIC_PVO, keys.swarm(run_id, i, keys.TOPIC_PVO), len(p_payload))
+            pvos.append((p_payload, p_dec))
+        new_poses: list[tuple[bytes, PosesMsg]] = []
+        for i, core in enumerate(cores):
+            start = time.perf_counter()
+            _deliver(core, i, pvos, prev_poses, loss, meters[i], run_id)
+            out = core.estimate()
+            payload, dec = _roundtrip(out.poses)
+            assert isinstance(dec, PosesMsg)
+            meters[i].tx(keys.TOPIC_POSES, keys.swarm(run_id, i, keys.TOPIC_POSES), len(payload))
+            new_poses.append((payload, dec))
+            latency = (time.perf_counter() - start) * 1e3
+            est = out.estimate
+            tel = TelemetryMsg(
+                frame=wf.frame,
+                drone=i,
+                t_est=est.t_i_j,
+                var=est.var_t,
+                assignment=est.assignment,
+                latency_ms=latency,
+                comm=meters[i].take(),
+                rejected=0,
+                missing=0,
+            )
+            rec.on_telemetry(tel)
+        prev_poses = new_poses
+        if on_frame is not None:
+            on_frame(wf.frame, rec)
+    rec.close(time.perf_counter() - t0, finished=True)
+    return rec
+
+
+def _deliver(
+    core: AgentCore,
+    i: int,
+    pvos: list[tuple[bytes, PvoMsg]],
+    prev_poses: list[tuple[bytes, PosesMsg]],
+    loss: LinkLoss,
+    meter: Meter,
+    run_id: str,
+) -> None:
+    """Hand agent i its neighbours' PVO(t) and poses(t-1), minus the injected losses."""
+    for topic, batch in ((keys.TOPIC_PVO, pvos), (keys.TOPIC_POSES, prev_poses)):
+        for payload, msg in batch:
+            if msg.drone == i or loss.dropped(msg.drone, i, topic, msg.frame):
+                continue
+            meter.rx(topic, keys.swarm(run_id, msg.drone, topic), len(payload))
+            if isinstance(msg, PvoMsg):
+                core.neighbours.on_pvo(msg)
+            else:
+                core.neighbours.on_poses(msg)

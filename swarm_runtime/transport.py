@@ -1,0 +1,158 @@
+"""Zenoh sessions, built in one place, and a metered :class:`Bus` over one session.
+
+Topologies: ``router`` (one session listens, every other process is a client connecting
+to it) and ``peer`` (each process listens on its own endpoint and connects to a list).
+Multicast scouting is always off: endpoints are explicit (ZENOH.md: scouting delivers
+nothing inside fresh network namespaces). Sessions are context managers and are always
+closed: an unclosed session hangs the process at exit.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import socket
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import zenoh
+
+from swarm_runtime.errors import LaunchError
+from swarm_runtime.metering import Meter
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["router", "client", "peer"]
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """How one process joins the Zenoh network.
+
+    mode: router | client | peer. listen / connect: endpoints such as ``tcp/127.0.0.1:7447``.
+    """
+
+    mode: Mode = "client"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def to_zenoh(self) -> zenoh.Config:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        if self.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        if self.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        if self.mode == "peer":
+            conf.insert_json5("scouting/gossip/enabled", "true")
+        for key, value in self.options.items():
+            conf.insert_json5(key, json.dumps(value))
+        return conf
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that is free now on ``host`` (tiny race until it is bound again)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@contextmanager
+def open_session(config: SessionConfig) -> Iterator[zenoh.Session]:
+    """Open a Zenoh session and close it on exit, whatever happens."""
+    try:
+        session = zenoh.open(config.to_zenoh())
+    except Exception as err:  # zenoh raises ZError with the reason in its text
+        where = ", ".join(config.connect or config.listen) or "(no endpoint)"
+        raise LaunchError(
+            f"cannot open a Zenoh {config.mode} session on {where}: {err}; "
+            "check that the router is up and the endpoint is right"
+        ) from None
+    try:
+        yield session
+    finally:
+        try:
+            session.close()
+        except Exception as err:  # closing must never mask the real error
+            log.warning("closing the Zenoh session failed: %s", err)
+
+
+@dataclass(frozen=True)
+class Inbound:
+    """One received sample: key, topic label given at subscription, raw payload."""
+
+    key: str
+    topic: str
+    payload: bytes
+
+
+class Bus:
+    """Metered publish / subscribe over one open session.
+
+    Every put and every received sample is counted in :attr:`meter` under a topic label.
+    Received samples go to one thread-safe queue (:attr:`inbox`), so the owner processes
+    them on its own thread and a slow consumer never blocks Zenoh's callback threads.
+    """
+
+    def __init__(self, session: zenoh.Session, meter: Meter | None = None) -> None:
+        self.session = session
+        self.meter = meter or Meter()
+        self.inbox: queue.Queue[Inbound] = queue.Queue()
+        self._publishers: dict[str, Any] = {}
+        self._handles: list[Any] = []
+
+    def put(self, key: str, payload: bytes, topic: str, metered: bool = True) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(key)
+            self._publishers[key] = pub
+        pub.put(payload)
+        if metered:
+            self.meter.tx(topic, key, len(payload))
+
+    def subscribe(self, key_expr: str, topic: str) -> None:
+        """Queue every sample on ``key_expr`` as an :class:`Inbound` labelled ``topic``."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            self.inbox.put(Inbound(str(sample.key_expr), topic, sample.payload.to_bytes()))
+
+        self._handles.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
+        """Call ``on_change(key, alive)`` for every token on ``key_expr`` (with history)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        handle = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+        self._handles.append(handle)
+
+    def declare_token(self, key: str) -> None:
+        """Declare a liveliness token, kept alive as long as the bus."""
+        self._handles.append(self.session.liveliness().declare_token(key))
+
+    def get(self, timeout_s: float) -> Inbound | None:
+        try:
+            return self.inbox.get(timeout=max(0.0, timeout_s))
+        except queue.Empty:
+            return None
+
+    def close(self) -> None:
+        for h in reversed(self._handles):
+            try:
+                h.undeclare()
+            except Exception as err:
+                log.debug("undeclare failed: %s", err)
+        self._handles.clear()
+        for pub in self._publishers.values():
+            try:
+                pub.undeclare()
+            except Exception as err:
+                log.debug("undeclare failed: %s", err)
+        self._publishers.clear()

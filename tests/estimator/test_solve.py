@@ -1,0 +1,282 @@
+"""Robust relative pose-graph solver: Jacobian assembly, convergence, robustness, edges."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from estimator.geometry import so3_exp, so3_log
+from estimator.pgo import PgoConfig, PoseGraph, solve
+from estimator.pgo.solve import _Problem, masked_huber
+from tests.helpers import assert_jacobian_close, numeric_jacobian, random_rotations, truth_graph
+
+LINEAR = PgoConfig(huber_delta=float("inf"), max_nfev=100)
+
+
+def _priors_only(p: int, var_t: float = 1.0, var_r: float = 0.1, seed: int = 0) -> PoseGraph:
+    rng = np.random.default_rng(seed)
+    return PoseGraph.from_priors(
+        random_rotations(rng, p),
+        rng.normal(scale=3.0, size=(p, 3)),
+        np.full(p, var_t),
+        np.full(p, var_r),
+    )
+
+
+def _with_detections(g: PoseGraph, idx: list[int], t: np.ndarray, var: float) -> PoseGraph:
+    return dataclasses.replace(
+        g,
+        obs_idx=np.array(idx),
+        obs_t=np.asarray(t, float).reshape(-1, 3),
+        obs_var=np.full(len(idx), var),
+    )
+
+
+def test_assembled_jacobian_matches_finite_differences() -> None:
+    rng = np.random.default_rng(0)
+    g, _, _ = truth_graph(rng, 4, prior_rot_noise=0.3, prior_pos_noise=0.5, meas_noise=0.2)
+    # extra detections and ranges on the same variable, and a duplicate share
+    g = dataclasses.replace(
+        g,
+        obs_idx=np.concatenate([g.obs_idx, [2, 2]]),
+        obs_t=np.concatenate([g.obs_t, rng.normal(size=(2, 3))]),
+        obs_var=np.concatenate([g.obs_var, [0.5, 2.0]]),
+        range_idx=np.concatenate([g.range_idx, [1]]),
+        range_m=np.concatenate([g.range_m, [3.0]]),
+        range_var=np.concatenate([g.range_var, [0.3]]),
+    )
+    assert np.any(g.share_dst == -1)
+    prob = _Problem(g)
+    x = np.concatenate(
+        [rng.normal(scale=0.5, size=(4, 3)), g.prior_t + rng.normal(size=(4, 3))], axis=1
+    ).ravel()
+    J = prob.jacobian(x)
+    assert J.shape == (prob.n_res, x.size) == (prob.residual(x).size, 24)
+    assert_jacobian_close(J, numeric_jacobian(prob.residual, x))
+
+
+def test_noiseless_graph_converges_to_truth() -> None:
+    rng = np.random.default_rng(1)
+    g, R, t = truth_graph(
+        rng,
+        5,
+        prior_rot_noise=0.3,
+        prior_pos_noise=1.0,
+        prior_var_t=1e4,
+        prior_var_r=1e4,
+        meas_var=1e-2,
+    )
+    for config in (PgoConfig(max_nfev=100), LINEAR):
+        res = solve(g, config)
+        assert res.success
+        np.testing.assert_allclose(res.t, t, atol=1e-6)
+        rot_err = np.linalg.norm(so3_log(np.swapaxes(R, 1, 2) @ res.R), axis=1)
+        assert np.all(rot_err < 1e-6)
+        # only the (weak) priors are left unexplained
+        assert res.cost < 1e-3
+
+
+def test_noisy_graph_beats_the_priors() -> None:
+    rng = np.random.default_rng(2)
+    g, _, t = truth_graph(
+        rng, 6, prior_rot_noise=0.2, prior_pos_noise=1.0, meas_noise=0.05, meas_var=0.05**2
+    )
+    res = solve(g)
+    err_prior = np.linalg.norm(g.prior_t - t, axis=1).mean()
+    err = np.linalg.norm(res.t - t, axis=1).mean()
+    assert err < 0.2 * err_prior
+    assert np.all(res.var_t < g.prior_var_t) and np.all(res.var_r < g.prior_var_r)
+
+
+def test_huber_reduces_an_outlier_effect() -> None:
+    truth = np.array([[3.0, 1.0, 0.5]])
+    g = PoseGraph.from_priors(np.eye(3)[None], truth + 0.3, np.array([100.0]), np.array([0.1]))
+    z = np.concatenate([np.repeat(truth, 5, axis=0), truth + [[5.0, -3.0, 2.0]]])
+    g = _with_detections(g, [0] * 6, z, var=0.01)
+    err_linear = np.linalg.norm(solve(g, LINEAR).t[0] - truth[0])
+    err_huber = np.linalg.norm(solve(g, PgoConfig(huber_delta=2.0, max_nfev=100)).t[0] - truth[0])
+    assert err_linear > 0.5  # the outlier drags the least-squares mean by ~1/6 of 6.2 m
+    assert err_huber < 0.1 * err_linear
+
+
+def test_huber_is_not_applied_to_priors() -> None:
+    g, _, _ = truth_graph(np.random.default_rng(4), 3)
+    prob = _Problem(g)
+    assert not prob.robust_mask[: 6 * g.n_vars].any()
+    assert prob.robust_mask[6 * g.n_vars :].all()
+
+
+def test_huber_converges_from_a_far_prior_within_the_default_budget() -> None:
+    rng = np.random.default_rng(5)
+    g, _, t = truth_graph(
+        rng, 6, prior_rot_noise=0.2, prior_pos_noise=1.0, meas_noise=0.05, meas_var=0.05**2
+    )
+    res = solve(g)  # default config: Huber delta 2, max_nfev 20
+    assert res.success
+    np.testing.assert_allclose(res.t, solve(g, LINEAR).t, atol=0.05)
+
+
+def _two_symmetric_detections(offset_sigma: float) -> PoseGraph:
+    """One neighbour, weak prior at the origin, detections at +-offset along x (var 1)."""
+    g = PoseGraph.from_priors(np.eye(3)[None], np.zeros((1, 3)), np.array([100.0]), np.array([0.1]))
+    z = np.array([[offset_sigma, 0.0, 0.0], [-offset_sigma, 0.0, 0.0]])
+    return _with_detections(g, [0, 0], z, var=1.0)
+
+
+def test_posterior_variance_is_continuous_across_the_huber_threshold() -> None:
+    """Residuals just beyond delta are down-weighted (IRLS), not dropped from the covariance."""
+    below = solve(_two_symmetric_detections(1.99)).var_t[0]
+    above = solve(_two_symmetric_detections(2.01)).var_t[0]
+    far = solve(_two_symmetric_detections(20.0)).var_t[0]
+    np.testing.assert_allclose(solve(_two_symmetric_detections(1.99)).t, 0.0, atol=1e-9)
+
+    # x-axis information: 1/100 + 2 * w, with w = 1 inside delta and delta / |r| beyond it
+    def expected(w: float) -> float:
+        return (1.0 / (0.01 + 2.0 * w) + 2.0 / (0.01 + 2.0)) / 3.0
+
+    assert below == pytest.approx(expected(1.0), rel=1e-6)
+    assert above == pytest.approx(expected(2.0 / 2.01), rel=1e-6)
+    assert far == pytest.approx(expected(2.0 / 20.0), rel=1e-6)
+    assert below < above < far
+
+
+def test_empty_graph() -> None:
+    g = PoseGraph.from_priors(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    assert g.n_vars == 0
+    res = solve(g)
+    assert res.R.shape == (0, 3, 3) and res.t.shape == (0, 3)
+    assert res.var_t.shape == (0,) and res.var_r.shape == (0,)
+    assert res.cost == 0.0 and res.success
+
+
+@pytest.mark.parametrize("config", [PgoConfig(), LINEAR], ids=["huber", "linear"])
+def test_priors_only_graph_returns_the_priors(config: PgoConfig) -> None:
+    g = _priors_only(4, var_t=0.5, var_r=0.02)
+    res = solve(g, config)
+    assert res.success and res.cost == pytest.approx(0.0, abs=1e-20)
+    np.testing.assert_allclose(res.R, g.prior_R, atol=1e-12)
+    np.testing.assert_allclose(res.t, g.prior_t, atol=1e-12)
+    np.testing.assert_allclose(res.var_t, 0.5)
+    np.testing.assert_allclose(res.var_r, 0.02)
+    assert res.R.shape == (4, 3, 3) and res.var_t.shape == (4,)
+
+
+def test_variance_decreases_when_a_detection_is_added() -> None:
+    g = _priors_only(3, var_t=1.0)
+    base = solve(g)
+    # a detection at the prior (zero residual, so the robust loss is inactive), var 1 m^2
+    g1 = _with_detections(g, [1], g.prior_t[1], var=1.0)
+    res = solve(g1)
+    np.testing.assert_allclose(res.var_t, [1.0, 0.5, 1.0])
+    assert res.var_t[1] < base.var_t[1]
+    np.testing.assert_allclose(res.var_r, base.var_r)
+    # a second, more precise detection shrinks it further
+    g2 = _with_detections(g, [1, 1], np.repeat(g.prior_t[1:2], 2, axis=0), var=1.0)
+    assert solve(g2).var_t[1] == pytest.approx(1.0 / 3.0)
+
+
+def test_range_constrains_only_the_radial_direction() -> None:
+    g = _priors_only(1, var_t=1.0)
+    d = float(np.linalg.norm(g.prior_t[0]))
+    g = dataclasses.replace(
+        g, range_idx=np.array([0]), range_m=np.array([d]), range_var=np.array([1.0])
+    )
+    res = solve(g)
+    # information adds 1 along the radial axis only: mean of (0.5, 1, 1)
+    assert res.var_t[0] == pytest.approx((0.5 + 1.0 + 1.0) / 3.0)
+
+
+def test_share_to_reference_drone_moves_the_source() -> None:
+    """A share of t_i_k (share_dst = -1) pins neighbour i's position through R_i."""
+    R_i = so3_exp(np.array([0.0, 0.0, 0.5]))
+    t_true = np.array([2.0, -1.0, 0.5])
+    g = PoseGraph.from_priors(R_i[None], (t_true + 1.0)[None], np.array([100.0]), np.array([1e-8]))
+    g = dataclasses.replace(
+        g,
+        share_src=np.array([0]),
+        share_dst=np.array([-1]),
+        share_t=(R_i.T @ (0.0 - t_true))[None],
+        share_var=np.array([1e-4]),
+    )
+    res = solve(g, LINEAR)
+    np.testing.assert_allclose(res.t[0], t_true, atol=1e-4)
+
+
+def test_max_nfev_is_respected() -> None:
+    g, _, _ = truth_graph(np.random.default_rng(3), 4, prior_rot_noise=0.5, prior_pos_noise=2.0)
+    assert solve(g, PgoConfig(max_nfev=1)).nfev <= 1
+
+
+def test_masked_huber_values_and_derivatives() -> None:
+    delta = 1.5
+    z = np.array([0.25, 1.0, 4.0, 9.0, 0.25, 9.0])
+    mask = np.array([True, True, True, True, False, False])
+    loss = masked_huber(mask, delta)
+    rho = loss(z)
+    assert rho.shape == (3, 6)
+    r = np.sqrt(z)
+    expected = np.where(mask & (r > delta), 2 * delta * r - delta**2, z)
+    np.testing.assert_allclose(rho[0], expected)
+    h = 1e-6
+    np.testing.assert_allclose(rho[1], (loss(z + h)[0] - loss(z - h)[0]) / (2 * h), rtol=1e-6)
+    # second derivative deliberately reported as 0 (IRLS weighting, see masked_huber)
+    np.testing.assert_array_equal(rho[2], 0.0)
+
+
+def _graph_kwargs(p: int = 3) -> dict[str, np.ndarray]:
+    g = _priors_only(p)
+    kw = {f.name: getattr(g, f.name) for f in dataclasses.fields(g)}
+    kw.update(
+        obs_idx=np.array([0]),
+        obs_t=np.zeros((1, 3)),
+        obs_var=np.ones(1),
+        range_idx=np.array([1]),
+        range_m=np.ones(1),
+        range_var=np.ones(1),
+        share_src=np.array([0, 1]),
+        share_dst=np.array([1, -1]),
+        share_t=np.zeros((2, 3)),
+        share_var=np.ones(2),
+    )
+    return kw
+
+
+def test_valid_graph_kwargs_build() -> None:
+    g = PoseGraph(**_graph_kwargs())
+    assert g.n_vars == 3 and g.share_dst.dtype == np.int64
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("obs_idx", np.array([3]), "out of range"),
+        ("obs_idx", np.array([-1]), "out of range"),
+        ("range_idx", np.array([7]), "out of range"),
+        ("share_src", np.array([0, 3]), "out of range"),
+        ("share_dst", np.array([1, -2]), "share_dst out of range"),
+        ("share_dst", np.array([3, -1]), "share_dst out of range"),
+        ("share_dst", np.array([0, -1]), "must differ"),
+    ],
+)
+def test_bad_indices_are_rejected(field: str, value: np.ndarray, match: str) -> None:
+    kw = _graph_kwargs()
+    kw[field] = value
+    with pytest.raises(ValueError, match=match):
+        PoseGraph(**kw)
+
+
+def test_mismatched_sizes_are_rejected() -> None:
+    kw = _graph_kwargs()
+    kw["obs_var"] = np.ones(2)
+    with pytest.raises(ValueError):
+        PoseGraph(**kw)
+
+
+def test_robust_loss_needs_a_robust_method() -> None:
+    g = PoseGraph(**_graph_kwargs())
+    with pytest.raises(ValueError, match="trf or dogbox"):
+        solve(g, PgoConfig(method="lm"))
+    assert solve(g, PgoConfig(method="lm", huber_delta=float("inf"))).t.shape == (3, 3)
+    assert solve(g, PgoConfig(method="dogbox")).t.shape == (3, 3)

@@ -1,0 +1,506 @@
+"""Wire schema: round trips, and every malformed payload raises MessageError (only)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from swarm_runtime import messages as m
+from swarm_runtime.errors import MessageError, SwarmError
+from swarm_runtime.messages import (
+    MAX_DETECTIONS,
+    MAX_DRONES,
+    MAX_PAYLOAD_BYTES,
+    ControlMsg,
+    Message,
+    PosesMsg,
+    PvoMsg,
+    SensorsMsg,
+    TelemetryMsg,
+    TruthMsg,
+    decode,
+    encode,
+)
+
+FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+ROUND_TRIP = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _samples() -> list[Message]:
+    rng = np.random.default_rng(0)
+    b = rng.normal(size=(4, 3))
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    return [
+        SensorsMsg(
+            frame=3,
+            time_s=0.3,
+            drone=2,
+            pvo=rng.normal(size=6),
+            range_ids=np.array([0, 1, 3]),
+            ranges_m=np.array([1.5, 2.25, 7.0]),
+            bearings=b,
+        ),
+        SensorsMsg(
+            frame=0,
+            time_s=0.0,
+            drone=0,
+            pvo=np.zeros(6),
+            range_ids=np.zeros(0, int),
+            ranges_m=np.zeros(0),
+            bearings=np.zeros((0, 3)),
+        ),
+        TruthMsg(
+            frame=5,
+            time_s=0.5,
+            poses_w=rng.normal(size=(3, 6)),
+            labels=(np.array([1, -1, 2]), np.array([], dtype=np.int64), np.array([0])),
+        ),
+        PvoMsg(frame=7, drone=4, pvo=np.array([0.01, -0.02, 0.5, 0.25, -1.0, 0.0])),
+        PosesMsg(
+            frame=8,
+            drone=1,
+            ids=np.array([0, 2]),
+            t=np.array([[1.0, 2.0, 3.0], [-4.0, 0.5, 0.0]]),
+            var=np.array([0.25, 1.5]),
+        ),
+        PosesMsg(frame=8, drone=1, ids=np.zeros(0, int), t=np.zeros((0, 3)), var=np.zeros(0)),
+        TelemetryMsg(
+            frame=9,
+            drone=0,
+            t_est=rng.normal(size=(3, 3)),
+            var=np.array([0.0, 0.5, 2.0]),
+            assignment=np.array([-1, 0, 3]),
+            latency_ms=1.25,
+            comm={"pvo": [10, 1, 40, 4], "poses": [0, 0, 0, 0]},
+            rejected=2,
+            missing=1,
+        ),
+        ControlMsg(command="end", frame=200),
+    ]
+
+
+SAMPLES = _samples()
+PAYLOADS = [encode(s) for s in SAMPLES]
+
+
+def _assert_same(a: Message, b: Message) -> None:
+    assert type(a) is type(b)
+    for name, va in vars(a).items():
+        vb = getattr(b, name)
+        if isinstance(va, np.ndarray):
+            np.testing.assert_array_equal(np.asarray(vb), va, err_msg=name)
+        elif name == "labels":
+            assert len(va) == len(vb)
+            for x, y in zip(va, vb, strict=True):
+                np.testing.assert_array_equal(x, y)
+        else:
+            assert va == vb, name
+
+
+def _f32(a: np.ndarray) -> np.ndarray:
+    return np.asarray(a, dtype=np.float32).astype(float)
+
+
+def _as_wire(msg: Message) -> Message:
+    """What the receiver should see: float32 fields rounded, as the schema says."""
+    if isinstance(msg, SensorsMsg):
+        return SensorsMsg(
+            msg.frame,
+            msg.time_s,
+            msg.drone,
+            msg.pvo,
+            msg.range_ids,
+            _f32(msg.ranges_m),
+            _f32(msg.bearings),
+        )
+    if isinstance(msg, PvoMsg):
+        return PvoMsg(msg.frame, msg.drone, _f32(msg.pvo))
+    if isinstance(msg, PosesMsg):
+        return PosesMsg(msg.frame, msg.drone, msg.ids, _f32(msg.t), _f32(msg.var))
+    if isinstance(msg, TelemetryMsg):
+        return TelemetryMsg(
+            msg.frame,
+            msg.drone,
+            msg.t_est,
+            _f32(msg.var),
+            msg.assignment,
+            msg.latency_ms,
+            msg.comm,
+            msg.rejected,
+            msg.missing,
+        )
+    return msg
+
+
+def _decode_or_message_error(payload: Any) -> None:
+    try:
+        out = decode(payload)
+    except MessageError:
+        return
+    assert isinstance(out, Message)
+
+
+# ---- round trips ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda s: type(s).__name__)
+def test_round_trip_of_every_message_type(msg: Message) -> None:
+    payload = encode(msg)
+    assert isinstance(payload, bytes) and len(payload) <= MAX_PAYLOAD_BYTES
+    _assert_same(decode(payload), _as_wire(msg))
+    _assert_same(decode(payload, expect=type(msg)), _as_wire(msg))
+    _assert_same(decode(bytearray(payload)), _as_wire(msg))
+    _assert_same(decode(memoryview(payload)), _as_wire(msg))
+
+
+def test_decoded_arrays_have_the_documented_dtypes() -> None:
+    s = decode(PAYLOADS[0])
+    assert isinstance(s, SensorsMsg)
+    assert s.range_ids.dtype == np.int64 and s.bearings.dtype == np.float64
+    assert s.bearings.shape == (4, 3) and s.pvo.shape == (6,)
+    t = decode(PAYLOADS[6])
+    assert isinstance(t, TelemetryMsg) and t.assignment.dtype == np.int64
+
+
+def test_expect_restricts_the_type() -> None:
+    with pytest.raises(MessageError, match="expected PosesMsg, got PvoMsg"):
+        decode(encode(SAMPLES[3]), expect=PosesMsg)
+
+
+def test_encode_rejects_non_messages() -> None:
+    with pytest.raises(TypeError, match="not a message"):
+        encode("hello")  # type: ignore[arg-type]
+
+
+def test_message_error_is_a_swarm_error() -> None:
+    assert issubclass(MessageError, SwarmError)
+
+
+_ids = st.lists(st.integers(0, MAX_DRONES - 1), max_size=8)
+_f32s = st.floats(-1e6, 1e6, width=32)
+_f64s = st.floats(-1e9, 1e9, allow_nan=False, allow_infinity=False)
+_frame = st.integers(0, 2**31)
+_drone = st.integers(0, MAX_DRONES - 1)
+
+
+@st.composite
+def _messages(draw: st.DrawFn) -> Message:
+    kind = draw(st.sampled_from(["sensors", "truth", "pvo", "poses", "telemetry", "control"]))
+    if kind == "sensors":
+        ids = np.array(draw(_ids), dtype=np.int64)
+        d = draw(st.integers(0, 10))
+        return SensorsMsg(
+            draw(_frame),
+            draw(_f64s),
+            draw(_drone),
+            draw(hnp.arrays(np.float64, 6, elements=_f64s)),
+            ids,
+            draw(hnp.arrays(np.float64, ids.size, elements=_f32s)),
+            draw(hnp.arrays(np.float64, (d, 3), elements=_f32s)),
+        )
+    if kind == "truth":
+        n = draw(st.integers(1, 6))
+        labels = tuple(
+            np.array(draw(st.lists(st.integers(-1, n - 1), max_size=5)), dtype=np.int64)
+            for _ in range(n)
+        )
+        return TruthMsg(
+            draw(_frame), draw(_f64s), draw(hnp.arrays(np.float64, (n, 6), elements=_f64s)), labels
+        )
+    if kind == "pvo":
+        return PvoMsg(draw(_frame), draw(_drone), draw(hnp.arrays(np.float64, 6, elements=_f32s)))
+    if kind == "poses":
+        ids = np.array(draw(_ids), dtype=np.int64)
+        return PosesMsg(
+            draw(_frame),
+            draw(_drone),
+            ids,
+            draw(hnp.arrays(np.float64, (ids.size, 3), elements=_f32s)),
+            draw(hnp.arrays(np.float64, ids.size, elements=_f32s)),
+        )
+    if kind == "telemetry":
+        n = draw(st.integers(0, 6))
+        comm = draw(
+            st.dictionaries(
+                st.text(max_size=8),
+                st.lists(st.integers(0, 2**40), min_size=4, max_size=4),
+                max_size=4,
+            )
+        )
+        return TelemetryMsg(
+            draw(_frame),
+            draw(_drone),
+            draw(hnp.arrays(np.float64, (n, 3), elements=_f64s)),
+            draw(hnp.arrays(np.float64, n, elements=_f32s)),
+            draw(hnp.arrays(np.int64, n, elements=st.integers(-1, MAX_DETECTIONS - 1))),
+            draw(_f64s),
+            comm,
+            draw(st.integers(0, 2**40)),
+            draw(st.integers(0, 2**40)),
+        )
+    return ControlMsg("end", draw(_frame))
+
+
+@ROUND_TRIP
+@given(_messages())
+def test_round_trip_of_random_valid_messages(msg: Message) -> None:
+    _assert_same(decode(encode(msg)), _as_wire(msg))
+
+
+# ---- rejection -----------------------------------------------------------------------------
+
+
+def _fields(msg: Message) -> list[Any]:
+    out: list[Any] = msgpack.unpackb(encode(msg), raw=False)
+    return out
+
+
+def _pack(fields: Any) -> bytes:
+    out: bytes = msgpack.packb(fields, use_bin_type=True)
+    return out
+
+
+def _with(msg: Message, index: int, value: Any) -> bytes:
+    f = _fields(msg)
+    f[index] = value
+    return _pack(f)
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [b"", b"\xc1", b"\x91\xc1", b"\xff" * 10, b"hello world", b"\x93\x01\x06"],
+    ids=["empty", "reserved", "nested-reserved", "ff", "text", "short-array"],
+)
+def test_non_msgpack_bytes(payload: bytes) -> None:
+    with pytest.raises(MessageError):
+        decode(payload)
+
+
+@pytest.mark.parametrize("payload", PAYLOADS, ids=lambda p: str(p[1]))
+def test_truncated_and_extended_payloads(payload: bytes) -> None:
+    for k in range(len(payload)):
+        with pytest.raises(MessageError):
+            decode(payload[:k])
+    with pytest.raises(MessageError, match="not msgpack"):
+        decode(payload + b"\x00")
+
+
+@pytest.mark.parametrize("value", [None, "x", 123, [], {}])
+def test_payload_must_be_bytes(value: Any) -> None:
+    with pytest.raises(MessageError, match="payload must be bytes"):
+        decode(value)
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [_pack(1), _pack("x"), _pack({"a": 1}), _pack([]), _pack([1])],
+    ids=["int", "str", "map", "empty-array", "version-only"],
+)
+def test_payload_must_be_an_array_with_version_and_kind(payload: bytes) -> None:
+    with pytest.raises(MessageError, match="msgpack array"):
+        decode(payload)
+
+
+@pytest.mark.parametrize("version", [0, 2, -1, True, 1.0, "1", None, [1]])
+def test_wrong_version(version: Any) -> None:
+    with pytest.raises(MessageError, match="schema version"):
+        decode(_with(SAMPLES[-1], 0, version))
+
+
+@pytest.mark.parametrize("kind", [0, 7, 99, -1, True, 6.0, "control", None, [6]])
+def test_wrong_kind(kind: Any) -> None:
+    with pytest.raises(MessageError, match="unknown message kind"):
+        decode(_with(SAMPLES[-1], 1, kind))
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda s: type(s).__name__)
+def test_wrong_field_counts(msg: Message) -> None:
+    f = _fields(msg)
+    for bad in (f[:-1], [*f, 0], f[:2]):
+        with pytest.raises(MessageError, match="fields, expected"):
+            decode(_pack(bad))
+
+
+def _bad_cases() -> list[tuple[str, bytes]]:
+    s, tr, pv, po, te, co = SAMPLES[0], SAMPLES[2], SAMPLES[3], SAMPLES[4], SAMPLES[6], SAMPLES[7]
+    nan32 = np.array([np.nan], np.float32).tobytes()
+    f32x6 = np.zeros(6, np.float32)
+    return [
+        # wrong types / ranges of scalar fields
+        ("frame-str", _with(s, 2, "3")),
+        ("frame-bool", _with(pv, 2, True)),
+        ("frame-float", _with(pv, 2, 3.0)),
+        ("frame-negative", _with(pv, 2, -1)),
+        ("frame-huge", _with(co, 3, 2**40)),
+        ("drone-64", _with(pv, 3, MAX_DRONES)),
+        ("drone-negative", _with(po, 3, -1)),
+        ("drone-none", _with(te, 3, None)),
+        ("time-str", _with(s, 3, "0.3")),
+        ("time-bool", _with(tr, 3, False)),
+        ("latency-list", _with(te, 7, [1.0])),
+        ("rejected-negative", _with(te, 9, -1)),
+        ("missing-float", _with(te, 10, 1.5)),
+        ("control-command", _with(co, 2, "stop")),
+        ("control-command-type", _with(co, 2, 1)),
+        # non-finite numbers
+        ("time-nan", _with(s, 3, math.nan)),
+        ("time-inf", _with(tr, 3, math.inf)),
+        ("latency-inf", _with(te, 7, -math.inf)),
+        ("pvo-f64-nan", _with(s, 5, np.r_[np.zeros(5), np.nan].tobytes())),
+        ("pvo-f32-inf", _with(pv, 4, np.r_[f32x6[:5], np.float32(np.inf)].astype("<f4").tobytes())),
+        ("ranges-nan", _with(s, 7, np.array([1, 2, np.nan], "<f4").tobytes())),
+        ("bearings-inf", _with(s, 8, np.array([[np.inf, 0, 0]] * 4, "<f4").tobytes())),
+        ("poses-t-nan", _with(po, 5, np.full((2, 3), np.nan, "<f4").tobytes())),
+        ("poses-var-nan", _with(po, 6, np.array([0.0], "<f4").tobytes() + nan32)),
+        ("truth-poses-nan", _with(tr, 4, np.full((3, 6), np.nan).tobytes())),
+        ("telemetry-t-inf", _with(te, 4, np.full((3, 3), np.inf).tobytes())),
+        ("telemetry-var-nan", _with(te, 5, np.full(3, np.nan, "<f4").tobytes())),
+        # ids
+        ("range-ids-64", _with(s, 6, [0, 1, 64])),
+        ("range-ids-negative", _with(s, 6, [0, -1, 3])),
+        ("range-ids-not-list", _with(s, 6, b"\x00\x01\x03")),
+        ("range-ids-bool", _with(s, 6, [0, True, 3])),
+        ("range-ids-too-many", _with(s, 6, list(range(64)) + [0])),
+        ("poses-ids-str", _with(po, 4, ["a", "b"])),
+        ("truth-label-out-of-range", _with(tr, 5, [[3], [], [0]])),
+        ("truth-label-below-fake", _with(tr, 5, [[-2], [], [0]])),
+        ("truth-labels-not-lists", _with(tr, 5, [1, 2, 3])),
+        ("truth-labels-empty", _with(tr, 5, [])),
+        ("truth-labels-too-long", _with(tr, 5, [[0] * 257, [], []])),
+        ("telemetry-assignment-below", _with(te, 6, np.array([-2, 0, 0], "<i2").tobytes())),
+        ("telemetry-assignment-above", _with(te, 6, np.array([0, 256, 0], "<i2").tobytes())),
+        # wrong array shapes / types
+        ("pvo-5", _with(s, 5, np.zeros(5).tobytes())),
+        ("pvo-f32-as-f64", _with(pv, 4, np.zeros(6).tobytes())),
+        ("pvo-list", _with(pv, 4, [0.0] * 6)),
+        ("ranges-length", _with(s, 7, np.zeros(2, "<f4").tobytes())),
+        ("bearings-13-bytes", _with(s, 8, b"\x00" * 13)),
+        ("bearings-too-many", _with(s, 8, np.zeros((257, 3), "<f4").tobytes())),
+        ("bearings-list", _with(s, 8, [[1.0, 0.0, 0.0]])),
+        ("poses-t-shape", _with(po, 5, np.zeros((3, 3), "<f4").tobytes())),
+        ("poses-var-shape", _with(po, 6, np.zeros(1, "<f4").tobytes())),
+        ("truth-poses-shape", _with(tr, 4, np.zeros((2, 6)).tobytes())),
+        ("telemetry-t-odd", _with(te, 4, np.zeros(8).tobytes())),
+        ("telemetry-t-too-many", _with(te, 4, np.zeros((65, 3)).tobytes())),
+        ("telemetry-var-shape", _with(te, 5, np.zeros(4, "<f4").tobytes())),
+        ("telemetry-assignment-shape", _with(te, 6, np.zeros(3, "<i4").tobytes())),
+        # telemetry comm
+        ("comm-list", _with(te, 8, [[1, 2, 3, 4]])),
+        ("comm-3-counts", _with(te, 8, {"pvo": [1, 2, 3]})),
+        ("comm-negative", _with(te, 8, {"pvo": [1, 2, -3, 4]})),
+        ("comm-float", _with(te, 8, {"pvo": [1, 2, 3.0, 4]})),
+        ("comm-bool", _with(te, 8, {"pvo": [1, True, 3, 4]})),
+        ("comm-bytes-key", _with(te, 8, {b"pvo": [1, 2, 3, 4]})),
+    ]
+
+
+BAD = _bad_cases()
+
+
+@pytest.mark.parametrize("payload", [p for _, p in BAD], ids=[n for n, _ in BAD])
+def test_malformed_fields_are_rejected(payload: bytes) -> None:
+    with pytest.raises(MessageError):
+        decode(payload)
+
+
+def test_oversize_is_rejected_before_unpacking(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[int] = []
+    real: Callable[..., Any] = msgpack.unpackb
+
+    def spy(data: bytes, **kw: Any) -> Any:
+        calls.append(len(data))
+        return real(data, **kw)
+
+    monkeypatch.setattr(m.msgpack, "unpackb", spy)
+    big = _pack([1, 1, b"\x00" * MAX_PAYLOAD_BYTES])
+    assert len(big) > MAX_PAYLOAD_BYTES
+    with pytest.raises(MessageError, match="exceeds"):
+        decode(big)
+    with pytest.raises(MessageError, match="exceeds"):
+        decode(b"\xc1" * (MAX_PAYLOAD_BYTES + 1))
+    assert calls == []
+    # at the limit the payload is unpacked (and then rejected for its content)
+    at_limit = b"\x00" * MAX_PAYLOAD_BYTES
+    with pytest.raises(MessageError, match="not msgpack"):
+        decode(at_limit)
+    assert calls == [MAX_PAYLOAD_BYTES]
+
+
+def test_deep_nesting_is_a_message_error() -> None:
+    with pytest.raises(MessageError):
+        decode(b"\x91" * 5000 + b"\x00")
+
+
+# ---- fuzz ----------------------------------------------------------------------------------
+
+
+@FUZZ
+@given(st.binary(max_size=600))
+def test_fuzz_random_bytes(payload: bytes) -> None:
+    _decode_or_message_error(payload)
+
+
+@FUZZ
+@given(st.data())
+def test_fuzz_mutated_valid_payloads(data: st.DataObject) -> None:
+    buf = bytearray(data.draw(st.sampled_from(PAYLOADS)))
+    for _ in range(data.draw(st.integers(1, 6))):
+        op = data.draw(st.sampled_from(["flip", "set", "insert", "delete", "truncate"]))
+        if not buf:
+            break
+        i = data.draw(st.integers(0, len(buf) - 1))
+        if op == "flip":
+            buf[i] ^= 1 << data.draw(st.integers(0, 7))
+        elif op == "set":
+            buf[i] = data.draw(st.integers(0, 255))
+        elif op == "insert":
+            buf[i:i] = data.draw(st.binary(min_size=1, max_size=8))
+        elif op == "delete":
+            del buf[i : i + data.draw(st.integers(1, 8))]
+        else:
+            del buf[i:]
+    _decode_or_message_error(bytes(buf))
+
+
+_leaf = (
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**63), 2**64 - 1)
+    | st.sampled_from([-2, -1, 0, 1, 3, 6, 63, 64, 255, 256, 2**31, 2**62])
+    | st.floats()
+    | st.text(max_size=6)
+    | st.sampled_from(["end", "pvo"])
+    | st.binary(max_size=48)
+    | st.integers(0, 8).map(lambda n: b"\x00" * (12 * n))
+    | st.integers(0, 8).map(lambda n: np.full(6 * n, np.nan).tobytes())
+)
+_values = st.recursive(
+    _leaf,
+    lambda inner: (
+        st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=4), inner, max_size=3)
+    ),
+    max_leaves=20,
+)
+
+
+@FUZZ
+@given(st.integers(1, 6), st.lists(_values, max_size=11))
+def test_fuzz_structured_fields(kind: int, fields: list[Any]) -> None:
+    _decode_or_message_error(_pack([1, kind, *fields]))
+
+
+@FUZZ
+@given(st.data())
+def test_fuzz_one_field_of_a_valid_message(data: st.DataObject) -> None:
+    f = _fields(data.draw(st.sampled_from(SAMPLES)))
+    i = data.draw(st.integers(2, len(f) - 1))
+    f[i] = data.draw(_values)
+    _decode_or_message_error(_pack(f))

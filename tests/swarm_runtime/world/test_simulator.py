@@ -1,0 +1,115 @@
+"""World: frame timing, determinism, stream independence, ground-truth consistency,
+and the shipped scenarios as smoke tests."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_runtime.scenario import Scenario, load_scenario
+from swarm_runtime.world import World, WorldFrame
+
+SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
+SHIPPED = ["demo", "los-5", "nlos-5", "forest-8", "forest-16"]
+
+
+def _scenario(**extra: object) -> Scenario:
+    base: dict[str, object] = {
+        "seed": 3,
+        "duration_s": 3.0,
+        "formation": {"drones": 4},
+        "world": {"forest": {"count": 80, "clearance_m": 0.5}},
+    }
+    return Scenario.model_validate({**base, **extra})
+
+
+def _assert_same(a: WorldFrame, b: WorldFrame) -> None:
+    assert (a.frame, a.time_s) == (b.frame, b.time_s)
+    np.testing.assert_array_equal(a.poses_w, b.poses_w)
+    np.testing.assert_array_equal(a.visible, b.visible)
+    for sa, sb in zip(a.sensors, b.sensors, strict=True):
+        for field in ("dT", "ranges_m", "bearings", "labels"):
+            np.testing.assert_array_equal(getattr(sa, field), getattr(sb, field))
+
+
+def test_frames_have_k_dt_times_and_well_formed_sensors() -> None:
+    sc = _scenario()
+    world = World(sc)
+    frames = list(world.frames())
+    assert world.n_frames == sc.n_frames == len(frames) == 30
+    assert world.n_drones == 4 and world.dt_s == pytest.approx(0.1)
+    assert world.obstacles.shape == (80, 4) and not world.obstacles.flags.writeable
+    for k, f in enumerate(frames):
+        assert f.frame == k and f.time_s == k * sc.dt_s
+        assert f.poses_w.shape == (4, 4, 4) and f.visible.shape == (4, 4)
+        assert [s.drone for s in f.sensors] == [0, 1, 2, 3]
+        for s in f.sensors:
+            assert s.dT.shape == (4, 4) and s.ranges_m.shape == (4,)
+            assert s.bearings.shape == (len(s.labels), 3)
+            assert np.isnan(s.ranges_m[s.drone])
+
+
+def test_two_worlds_and_two_iterations_are_bit_identical() -> None:
+    sc = _scenario()
+    a, b = World(sc), World(sc)
+    np.testing.assert_array_equal(a.obstacles, b.obstacles)
+    for fa, fb, fc in zip(a.frames(), b.frames(), a.frames(), strict=True):
+        _assert_same(fa, fb)
+        _assert_same(fa, fc)
+
+
+def test_changing_one_sensor_does_not_shift_the_others() -> None:
+    a = World(_scenario())
+    b = World(_scenario(sensors={"camera": {"fake_prob": 0.5}, "uwb": {"noise_m": 0.3}}))
+    c = World(_scenario(sensors={"pvo": {"trans_noise_m": 0.5}}))
+    np.testing.assert_array_equal(a.obstacles, b.obstacles)
+    for fa, fb, fc in zip(a.frames(), b.frames(), c.frames(), strict=True):
+        for sa, sb, sc in zip(fa.sensors, fb.sensors, fc.sensors, strict=True):
+            np.testing.assert_array_equal(sa.dT, sb.dT)
+            np.testing.assert_array_equal(sa.ranges_m, sc.ranges_m)
+            np.testing.assert_array_equal(sa.bearings, sc.bearings)
+            np.testing.assert_array_equal(sa.labels, sc.labels)
+            if fa.frame > 0:
+                assert not np.array_equal(sa.dT, sc.dT)
+
+
+def test_noise_free_pvo_composes_to_the_true_poses() -> None:
+    sc = _scenario(sensors={"pvo": {"trans_noise_m": 0.0, "rot_noise_deg": 0.0}})
+    frames = list(World(sc).frames())
+    np.testing.assert_array_equal(frames[0].sensors[0].dT, np.eye(4))
+    for prev, cur in zip(frames, frames[1:], strict=False):
+        dT = np.stack([s.dT for s in cur.sensors])
+        np.testing.assert_allclose(prev.poses_w @ dT, cur.poses_w, atol=1e-9)
+
+
+def test_labels_are_visible_drones() -> None:
+    for f in World(_scenario()).frames():
+        for s in f.sensors:
+            real = s.labels[s.labels >= 0]
+            assert f.visible[s.drone, real].all()
+
+
+def test_single_drone_world() -> None:
+    sc = Scenario.model_validate({"formation": {"drones": 1}, "duration_s": 1.0})
+    for f in World(sc).frames():
+        (s,) = f.sensors
+        assert np.isnan(s.ranges_m).all() and (s.labels == -1).all()
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scenarios_run(name: str) -> None:
+    sc = load_scenario(SCENARIOS / f"{name}.yaml")
+    assert sc.name == name
+    start = time.perf_counter()
+    frames = list(World(sc).frames())
+    elapsed = time.perf_counter() - start
+    assert len(frames) == sc.n_frames
+    assert elapsed < 5.0  # forest-16 takes ~0.2 s; generous for slow CI machines
+    fake = [bool((s.labels == -1).any()) for f in frames for s in f.sensors]
+    if name.startswith("forest"):
+        assert np.mean(fake) >= 0.40
+    blocked = np.mean([f.blocked.sum() for f in frames if f.blocked is not None])
+    assert (blocked == 0) == (name == "los-5")
