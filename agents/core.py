@@ -38,8 +38,8 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
         pgo_enabled=s.pgo.enabled if pgo is None else pgo,
         use_ranges=s.pgo.use_ranges,
         use_shares=s.pgo.use_shares,
+        prior_inflation=s.pgo.prior_inflation,
         share_inflation=s.pgo.share_inflation,
-        prior_inflation=float(__import__("os").environ.get("PI", "1")),
         pgo=PgoConfig(huber_delta=s.pgo.huber_delta, max_nfev=s.pgo.max_nfev),
     )
 
@@ -66,14 +66,18 @@ def make_matcher(scenario: Scenario) -> Matcher:
 
 @dataclass(frozen=True)
 class FrameOutput:
-    """What one frame produced: the poses to share and the full estimate."""
+    """The frame's full estimate (for telemetry)."""
 
-    poses: PosesMsg
     estimate: FrameEstimate
 
 
 class AgentCore:
-    """Drone ``drone``'s estimator fed with decoded messages."""
+    """Drone ``drone``'s estimator fed with decoded messages.
+
+    Per frame: :meth:`on_sensors` (returns the PVO to publish), then, once the
+    neighbours' PVO of the frame arrived, :meth:`front_end` (returns the poses message to
+    publish), then, once their poses of the frame arrived, :meth:`estimate`.
+    """
 
     def __init__(self, scenario: Scenario, drone: int, pgo: bool | None = None) -> None:
         self.scenario = scenario
@@ -84,52 +88,57 @@ class AgentCore:
         self.estimator = LocalEstimator(config, make_matcher(scenario), T, var_t, var_r)
         self.sensors: SensorsMsg | None = None
 
+    @property
+    def frame(self) -> int:
+        return -1 if self.sensors is None else self.sensors.frame
+
     def on_sensors(self, msg: SensorsMsg) -> PvoMsg:
         """Store the frame's sensors; return the PVO increment to publish at once."""
         self.sensors = msg
         return PvoMsg(frame=msg.frame, drone=self.drone, pvo=msg.pvo.astype(np.float32))
 
-    def estimate(self) -> FrameOutput:
-        """Run the estimator on the stored frame with whatever neighbours' data arrived."""
+    def front_end(self) -> PosesMsg:
+        """Propagate and match with whatever neighbours' PVO arrived; the message to share."""
         msg = self.sensors
         if msg is None:
-            raise RuntimeError("estimate() called before on_sensors()")
+            raise RuntimeError("front_end() called before on_sensors()")
         n = self.scenario.n_drones
         dT_others, fresh = self.neighbours.increments(msg.frame)
         ranges = np.full(n, np.nan)
         ids = msg.range_ids
         ok = (ids >= 0) & (ids < n) & (ids != self.drone)
         ranges[ids[ok]] = msg.ranges_m[ok]
-        shares = tuple(
-            Share(
-                src=p.drone,
-                ids=p.ids,
-                t=p.t,
-                var=p.var,
-                observed=p.observed if p.observed.size else np.ones(p.ids.size, dtype=bool),
-            )
-            for p in self.neighbours.shares(msg.frame)
-        )
-        est = self.estimator.step(
+        fe = self.estimator.predict(
             FrameInput(
                 dT_self=pvo_to_pose(msg.pvo),
                 dT_others=dT_others,
                 fresh=fresh,
                 ranges_m=ranges,
                 bearings=msg.bearings,
-                shares=shares,
             )
         )
-        others = self.estimator.others
-        poses = PosesMsg(
+        return PosesMsg(
             frame=msg.frame,
             drone=self.drone,
-            ids=others.copy(),
-            t=est.t_i_j[others].astype(np.float32),
-            var=est.var_t[others].astype(np.float32),
-            observed=est.assignment[others] >= 0,
+            ids=fe.ids.copy(),
+            t=fe.t_i_j.astype(np.float32),
+            var=fe.var.astype(np.float32),
+            observed=fe.match.matched.copy(),
         )
-        return FrameOutput(poses=poses, estimate=est)
+
+    def estimate(self) -> FrameOutput:
+        """Optimize the frame with whatever neighbours' poses of this frame arrived."""
+        shares = tuple(
+            Share(
+                src=p.drone,
+                ids=p.ids,
+                t=p.t,
+                var=p.var,
+                observed=p.observed if p.observed.size else np.zeros(p.ids.size, dtype=bool),
+            )
+            for p in self.neighbours.shares(self.frame)
+        )
+        return FrameOutput(estimate=self.estimator.update(shares))
 
 
 __all__ = ["AgentCore", "FrameOutput", "estimator_config", "initial_state"]

@@ -60,9 +60,9 @@ class NeighbourTable:
         return dT, fresh
 
     def shares(self, frame: int) -> list[PosesMsg]:
-        """Neighbours' estimates made at frame ``frame`` - 1 (older ones are not used)."""
+        """Neighbours' front-end outputs of ``frame`` (older ones are not used)."""
         out = [nb.share for nb in self.table.values() if nb.share is not None]
-        return [s for s in out if s.frame == frame - 1]
+        return [s for s in out if s.frame == frame]
 
     def stale_count(self, frame: int, after: int) -> int:
         return sum(nb.stale_frames(frame) > after for nb in self.table.values())

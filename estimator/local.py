@@ -1,28 +1,36 @@
 """One drone's relative localization of its neighbours, one frame at a time.
 
-:class:`LocalEstimator` is pure (no I/O): each :meth:`LocalEstimator.step` takes the frame's
-odometry, ranges, anonymous detections and the neighbours' shared estimates and returns
-the poses T_i_j of every other drone j in this drone's (i's) body frame.
+:class:`LocalEstimator` is pure (no I/O). A frame has two halves, with one exchange
+between them:
 
-Per frame: propagate priors with both increments -> match -> pose-graph optimization
-(prior, own mutual-state, UWB range and neighbours' shared-estimate factors). With matcher
-``none`` (the paper's PVO baseline) there are no inter-robot observations: the result is the
-odometry propagation alone. With ``pgo_enabled=False`` (the paper's ablation) the matched
-front-end positions replace the priors directly.
+1. :meth:`LocalEstimator.predict`: propagate the priors with both odometry increments and
+   run the matcher; the result (:class:`FrontEnd`) is what the agent shares with its
+   neighbours: every neighbour's front-end position, its variance and whether it was
+   matched to a detection this frame.
+2. :meth:`LocalEstimator.update`: pose-graph optimization with prior factors, own
+   mutual-state (matched detection) factors, UWB range factors and the neighbours'
+   front-end observations of the *same* frame as mutual-state factors.
+
+Sharing same-frame front-end observations (rather than last frame's optimized poses) is
+what the paper's centralized PGO does with every observer's matches; it avoids feeding an
+agent's own past estimates back to it (no double counting) and one frame of odometry noise
+on every shared factor. With matcher ``none`` (the paper's PVO baseline) there are no
+inter-robot observations: the result is the odometry propagation alone. With
+``pgo_enabled=False`` (the paper's ablation) matched positions replace the priors.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from estimator.geometry import make_pose
 from estimator.matching.base import Matcher, MatchInput, MatchResult
 from estimator.pgo.solve import PgoConfig, PoseGraph, solve
-from estimator.propagation import ProcessNoise, propagate_priors, propagate_share
+from estimator.propagation import ProcessNoise, propagate_priors
 
-MIN_VAR_M2 = 1e-4  # [m^2] floor of any position variance fed back as a prior
+MIN_VAR_M2 = 1e-4  # [m^2] floor of any position variance
 MIN_VAR_RAD2 = 1e-6  # [rad^2] floor of any rotation variance
 
 
@@ -31,7 +39,8 @@ class EstimatorConfig:
     """Settings of one agent's estimator (built from the scenario at the edge).
 
     use_observations: False for matcher ``none`` (no detections, ranges or shares).
-    uwb_sigma_m: UWB range std [m]. share_inflation: variance factor on shared estimates.
+    uwb_sigma_m: UWB range std [m]. share_inflation: variance factor on shared
+    observations [-]. prior_inflation: variance factor on the propagated priors in the PGO.
     """
 
     n_drones: int
@@ -42,19 +51,17 @@ class EstimatorConfig:
     pgo_enabled: bool = True
     use_ranges: bool = True
     use_shares: bool = True
-    share_inflation: float = 3.0
+    share_inflation: float = 1.0
     prior_inflation: float = 1.0
     pgo: PgoConfig = field(default_factory=PgoConfig)
 
 
 @dataclass(frozen=True)
 class Share:
-    """Neighbour ``src``'s estimates at frame t-1 (its PosesMsg).
+    """Neighbour ``src``'s front-end output of the same frame.
 
-    ids: (K,) targets. t: (K, 3) t_src_j [m; src's frame at t-1]. var: (K,) [m^2].
-    observed: (K,) bool, src matched the target to a detection at t-1. Only observed
-    targets become factors: an estimate src merely propagated (or took from us) would feed
-    our own past estimates back to us and make the graph overconfident.
+    ids: (K,) targets. t: (K, 3) t_src_j [m; src's body frame]. var: (K,) [m^2].
+    observed: (K,) bool, src matched the target to a detection; only those become factors.
     """
 
     src: int
@@ -71,7 +78,6 @@ class FrameInput:
     dT_self: (4, 4) own increment. dT_others: (N, 4, 4) neighbours' increments (row i
     ignored). fresh: (N,) bool, False where a neighbour's increment was lost (held).
     ranges_m: (N,) UWB ranges [m], nan = none. bearings: (D, 3) detections [observer frame].
-    shares: neighbours' estimates from frame t-1.
     """
 
     dT_self: np.ndarray
@@ -79,7 +85,33 @@ class FrameInput:
     fresh: np.ndarray
     ranges_m: np.ndarray
     bearings: np.ndarray
-    shares: tuple[Share, ...] = ()
+
+
+@dataclass(frozen=True)
+class FrontEnd:
+    """Propagated priors and matcher output over the P = N - 1 neighbours.
+
+    ids: (P,). T_prior: (P, 4, 4). var_t: (P,) [m^2]. var_r: (P,) [rad^2].
+    ranges_m: (P,) [m]. lever: (P, 3) neighbours' odometry steps [m]. match: MatchResult.
+    """
+
+    ids: np.ndarray
+    T_prior: np.ndarray
+    var_t: np.ndarray
+    var_r: np.ndarray
+    ranges_m: np.ndarray
+    lever: np.ndarray
+    match: MatchResult
+
+    @property
+    def t_i_j(self) -> np.ndarray:
+        """(P, 3) front-end position: matched detection, else the prior [m]."""
+        return np.where(self.match.matched[:, None], self.match.position, self.T_prior[:, :3, 3])
+
+    @property
+    def var(self) -> np.ndarray:
+        """(P,) variance of :attr:`t_i_j` [m^2]."""
+        return np.where(self.match.matched, self.match.variance, self.var_t)
 
 
 @dataclass(frozen=True)
@@ -121,6 +153,7 @@ class LocalEstimator:
         self.var_t = np.asarray(var_t, dtype=float).reshape(n)[self.others].copy()
         self.var_r = np.asarray(var_r, dtype=float).reshape(n)[self.others].copy()
         self._index = {int(j): k for k, j in enumerate(self.others)}
+        self._front: FrontEnd | None = None
 
     def estimate(self, match: MatchResult | None = None) -> FrameEstimate:
         """The current state as a :class:`FrameEstimate` over all N drones."""
@@ -135,56 +168,61 @@ class LocalEstimator:
         assignment[i] = -1
         return FrameEstimate(T, var_t, var_r, assignment, score)
 
-    def step(self, inp: FrameInput) -> FrameEstimate:
+    def predict(self, inp: FrameInput) -> FrontEnd:
+        """Propagate and match; keep the result for :meth:`update`."""
         cfg, o = self.config, self.others
         stale = ~np.asarray(inp.fresh, dtype=bool)[o]
         dT_j = np.asarray(inp.dT_others, dtype=float)[o]
-        prev_T = self.T
-        T = propagate_priors(prev_T, inp.dT_self, dT_j)
+        T = propagate_priors(self.T, inp.dT_self, dT_j)
         var_t = self.var_t + cfg.noise.relative_var_t(T[:, :3, 3], stale)
         var_r = self.var_r + cfg.noise.relative_var_r(stale)
-        if not cfg.use_observations:
-            self.T, self.var_t, self.var_r = T, var_t, var_r
-            return self.estimate()
         ranges = np.asarray(inp.ranges_m, dtype=float)[o]
-        match = self.matcher.match(MatchInput(T[:, :3, 3], o, ranges, inp.bearings))
-        if cfg.pgo_enabled:
-            shares = self._share_factors(inp, prev_T, dT_j) if cfg.use_shares else None
-            lever = np.einsum("pba,pb->pa", dT_j[:, :3, :3], dT_j[:, :3, 3])
-            graph = self._graph(T, var_t, var_r, match, ranges, shares)
-            graph = replace(graph, prior_lever=lever)
+        if cfg.use_observations:
+            match = self.matcher.match(MatchInput(T[:, :3, 3], o, ranges, inp.bearings))
+        else:
+            match = _no_match(T)
+        lever = np.einsum("pba,pb->pa", dT_j[:, :3, :3], dT_j[:, :3, 3])
+        self._front = FrontEnd(o.copy(), T, var_t, var_r, ranges, lever, match)
+        return self._front
+
+    def update(self, shares: tuple[Share, ...] = ()) -> FrameEstimate:
+        """Optimize the frame predicted last with the neighbours' same-frame shares."""
+        fe, cfg = self._front, self.config
+        if fe is None:
+            raise RuntimeError("update() called before predict()")
+        self._front = None
+        T, var_t, var_r = fe.T_prior.copy(), fe.var_t, fe.var_r
+        if cfg.use_observations and cfg.pgo_enabled:
+            graph = self._graph(fe, self._share_factors(shares) if cfg.use_shares else None)
             sol = solve(graph, cfg.pgo)
             T = make_pose(sol.R, sol.t)
             var_t, var_r = sol.var_t, sol.var_r
-        else:
-            m = match.matched
-            T[m, :3, 3] = match.position[m]
-            var_t = np.where(m, match.variance, var_t)
+        elif cfg.use_observations:
+            m = fe.match.matched
+            T[m, :3, 3] = fe.match.position[m]
+            var_t = np.where(m, fe.match.variance, var_t)
         self.T = T
         self.var_t = np.maximum(var_t, MIN_VAR_M2)
         self.var_r = np.maximum(var_r, MIN_VAR_RAD2)
-        return self.estimate(match)
+        return self.estimate(fe.match)
 
-    def _graph(
-        self,
-        T: np.ndarray,
-        var_t: np.ndarray,
-        var_r: np.ndarray,
-        match: MatchResult,
-        ranges: np.ndarray,
-        shares: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
-    ) -> PoseGraph:
-        cfg = self.config
+    def step(self, inp: FrameInput, shares: tuple[Share, ...] = ()) -> FrameEstimate:
+        """:meth:`predict` then :meth:`update` (shares must be of this frame)."""
+        self.predict(inp)
+        return self.update(shares)
+
+    def _graph(self, fe: FrontEnd, shares: _Factors | None) -> PoseGraph:
+        cfg, match, ranges = self.config, fe.match, fe.ranges_m
         m = np.flatnonzero(match.matched)
         r = np.flatnonzero(np.isfinite(ranges)) if cfg.use_ranges else np.zeros(0, np.int64)
         if shares is None:
             e = np.zeros(0, dtype=np.int64)
             shares = (e, e, np.zeros((0, 3)), np.zeros(0))
         return PoseGraph(
-            prior_R=T[:, :3, :3],
-            prior_t=T[:, :3, 3],
-            prior_var_t=var_t * cfg.prior_inflation,
-            prior_var_r=var_r,
+            prior_R=fe.T_prior[:, :3, :3],
+            prior_t=fe.T_prior[:, :3, 3],
+            prior_var_t=fe.var_t * cfg.prior_inflation,
+            prior_var_r=fe.var_r,
             obs_idx=m,
             obs_t=match.position[m],
             obs_var=np.maximum(match.variance[m], MIN_VAR_M2),
@@ -195,39 +233,26 @@ class LocalEstimator:
             share_dst=shares[1],
             share_t=shares[2],
             share_var=shares[3],
+            prior_lever=fe.lever,
         )
 
-    def _share_factors(
-        self, inp: FrameInput, prev_T: np.ndarray, dT_j: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Neighbours' t-1 estimates propagated to t, as (src, dst, t, var) factor arrays.
-
-        prev_T: (P, 4, 4) own estimates at t-1 (to rotate targets' increments into each
-        sharer's frame). dT_j: (P, 4, 4) neighbours' increments this frame.
-        """
+    def _share_factors(self, shares: tuple[Share, ...]) -> _Factors:
+        """Neighbours' observed same-frame positions as (src, dst, t, var) factor arrays."""
         cfg = self.config
         src_l, dst_l, t_l, var_l = [], [], [], []
-        dT_all = np.tile(np.eye(4), (cfg.n_drones, 1, 1))
-        dT_all[self.others] = dT_j
-        dT_all[cfg.self_id] = inp.dT_self
-        R_prev = np.tile(np.eye(3), (cfg.n_drones, 1, 1))
-        R_prev[self.others] = prev_T[:, :3, :3]
-        for sh in inp.shares:
+        for sh in shares:
             s = self._index.get(int(sh.src))
-            if s is None:
+            ids = np.asarray(sh.ids, dtype=np.int64).reshape(-1)
+            if s is None or ids.size == 0:
                 continue
-            keep = np.array([int(j) != sh.src and 0 <= int(j) < cfg.n_drones for j in sh.ids])
-            keep = keep & np.asarray(sh.observed, dtype=bool) if keep.size else keep
-            if not keep.any():
+            ok = (ids != sh.src) & (ids >= 0) & (ids < cfg.n_drones)
+            ok &= np.asarray(sh.observed, dtype=bool).reshape(-1)
+            if not ok.any():
                 continue
-            ids = np.asarray(sh.ids, dtype=np.int64)[keep]
-            R_s_j = prev_T[s, :3, :3].T @ R_prev[ids]
-            z = propagate_share(np.asarray(sh.t)[keep], R_s_j, dT_all[sh.src], dT_all[ids])
-            q = cfg.noise.relative_var_t(z, np.zeros(ids.size, dtype=bool))
-            src_l.append(np.full(ids.size, s))
-            dst_l.append(np.array([self._index.get(int(j), -1) for j in ids]))
-            t_l.append(z)
-            var_l.append((np.asarray(sh.var)[keep] + q) * cfg.share_inflation)
+            src_l.append(np.full(int(ok.sum()), s))
+            dst_l.append(np.array([self._index.get(int(j), -1) for j in ids[ok]]))
+            t_l.append(np.asarray(sh.t, dtype=float).reshape(-1, 3)[ok])
+            var_l.append(np.asarray(sh.var, dtype=float).reshape(-1)[ok] * cfg.share_inflation)
         if not src_l:
             e = np.zeros(0, dtype=np.int64)
             return e, e, np.zeros((0, 3)), np.zeros(0)
@@ -237,3 +262,16 @@ class LocalEstimator:
             np.concatenate(t_l),
             np.maximum(np.concatenate(var_l), MIN_VAR_M2),
         )
+
+
+_Factors = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _no_match(T: np.ndarray) -> MatchResult:
+    p = T.shape[0]
+    return MatchResult(
+        assignment=np.full(p, -1, dtype=np.int64),
+        position=T[:, :3, 3].copy(),
+        variance=np.full(p, 10.0),
+        score=np.zeros(p),
+    )

@@ -50,17 +50,3 @@ def propagate_priors(T_i_j: np.ndarray, dT_i: np.ndarray, dT_j: np.ndarray) -> n
     Returns (P, 4, 4) neighbours in observer frame at t.
     """
     return propagate_relative(T_i_j, dT_i, dT_j)
-
-
-def propagate_share(
-    t_s_j: np.ndarray, R_s_j: np.ndarray, dT_s: np.ndarray, dT_j: np.ndarray
-) -> np.ndarray:
-    """Bring neighbour s's estimates of targets j from t-1 to t with odometry.
-
-    t_s_j: (K, 3) s's estimates at t-1 [m; s's frame at t-1].
-    R_s_j: (K, 3, 3) rotations of the targets in s's frame at t-1 (the observer's estimate).
-    dT_s: (4, 4) s's increment. dT_j: (K, 4, 4) each target's increment.
-    Returns (K, 3) positions of the targets at t [m; s's frame at t].
-    """
-    moved = t_s_j + (R_s_j @ dT_j[:, :3, 3:4])[:, :, 0] - dT_s[:3, 3]
-    return moved @ dT_s[:3, :3]

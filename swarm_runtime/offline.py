@@ -44,65 +44,70 @@ def run_offline(
     cores = [AgentCore(scenario, i, pgo) for i in range(n)]
     meters = [Meter() for _ in range(n)]
     loss = LinkLoss(scenario.seed, scenario.faults.packet_loss)
-    prev_poses: list[tuple[bytes, PosesMsg]] = []
     t0 = time.perf_counter()
     for wf in World(scenario).frames():
         rec.on_truth(truth_message(wf))
-        pvos: list[tuple[bytes, PvoMsg]] = []
+        latency = [0.0] * n
+        pvos: list[tuple[bytes, PvoMsg | PosesMsg]] = []
         for i, smsg in enumerate(sensor_messages(wf)):
             payload, decoded = _roundtrip(smsg)
             meters[i].rx(keys.TOPIC_SENSORS, keys.sensors(run_id, i), len(payload))
             assert isinstance(decoded, SensorsMsg)
-            pvo = cores[i].on_sensors(decoded)
-            p_payload, p_dec = _roundtrip(pvo)
-            assert isinstance(p_dec, PvoMsg)
-            meters[i].tx(keys.TOPIC_PVO, keys.swarm(run_id, i, keys.TOPIC_PVO), len(p_payload))
-            pvos.append((p_payload, p_dec))
-        new_poses: list[tuple[bytes, PosesMsg]] = []
+            start = time.perf_counter()
+            pvos.append(_publish(cores[i].on_sensors(decoded), meters[i], run_id, keys.TOPIC_PVO))
+            latency[i] += time.perf_counter() - start
+        _deliver_all(cores, pvos, loss, meters, run_id, keys.TOPIC_PVO)
+        poses: list[tuple[bytes, PvoMsg | PosesMsg]] = []
         for i, core in enumerate(cores):
             start = time.perf_counter()
-            _deliver(core, i, pvos, prev_poses, loss, meters[i], run_id)
-            out = core.estimate()
-            payload, dec = _roundtrip(out.poses)
-            assert isinstance(dec, PosesMsg)
-            meters[i].tx(keys.TOPIC_POSES, keys.swarm(run_id, i, keys.TOPIC_POSES), len(payload))
-            new_poses.append((payload, dec))
-            latency = (time.perf_counter() - start) * 1e3
-            est = out.estimate
+            poses.append(_publish(core.front_end(), meters[i], run_id, keys.TOPIC_POSES))
+            latency[i] += time.perf_counter() - start
+        _deliver_all(cores, poses, loss, meters, run_id, keys.TOPIC_POSES)
+        for i, core in enumerate(cores):
+            start = time.perf_counter()
+            est = core.estimate().estimate
+            latency[i] += time.perf_counter() - start
             tel = TelemetryMsg(
                 frame=wf.frame,
                 drone=i,
                 t_est=est.t_i_j,
                 var=est.var_t,
                 assignment=est.assignment,
-                latency_ms=latency,
+                latency_ms=latency[i] * 1e3,
                 comm=meters[i].take(),
                 rejected=0,
                 missing=0,
             )
             rec.on_telemetry(tel)
-        prev_poses = new_poses
         if on_frame is not None:
             on_frame(wf.frame, rec)
     rec.close(time.perf_counter() - t0, finished=True)
     return rec
 
 
-def _deliver(
-    core: AgentCore,
-    i: int,
-    pvos: list[tuple[bytes, PvoMsg]],
-    prev_poses: list[tuple[bytes, PosesMsg]],
+def _publish(
+    msg: PvoMsg | PosesMsg, meter: Meter, run_id: str, topic: str
+) -> tuple[bytes, PvoMsg | PosesMsg]:
+    payload, dec = _roundtrip(msg)
+    assert isinstance(dec, PvoMsg | PosesMsg)
+    meter.tx(topic, keys.swarm(run_id, msg.drone, topic), len(payload))
+    return payload, dec
+
+
+def _deliver_all(
+    cores: list[AgentCore],
+    batch: list[tuple[bytes, PvoMsg | PosesMsg]],
     loss: LinkLoss,
-    meter: Meter,
+    meters: list[Meter],
     run_id: str,
+    topic: str,
 ) -> None:
-    """Hand agent i its neighbours' PVO(t) and poses(t-1), minus the injected losses."""
-    for topic, batch in ((keys.TOPIC_PVO, pvos), (keys.TOPIC_POSES, prev_poses)):
+    """Hand every agent its neighbours' messages of one topic, minus injected losses."""
+    for i, core in enumerate(cores):
         for payload, msg in batch:
             if msg.drone == i or loss.dropped(msg.drone, i, topic, msg.frame):
                 continue
-            meter.rx(topic, keys.swarm(run_id, msg.drone, topic), len(payload))
+            meters[i].rx(topic, keys.swarm(run_id, msg.drone, topic), len(payload))
             if isinstance(msg, PvoMsg):
                 core.neighbours.on_pvo(msg)
             else:

@@ -149,7 +149,16 @@ class PgoSettings(_Model):
     )
     max_nfev: Annotated[int, Field(ge=1, le=1000)] = 20
     share_inflation: Annotated[float, Field(ge=1.0)] = Field(
-        default=3.0, description="variance factor on neighbours' shared estimates (double counting)"
+        default=1.0,
+        description="variance factor on neighbours' shared same-frame observations [-]",
+    )
+    prior_inflation: Annotated[float, Field(ge=1.0)] = Field(
+        default=10.0,
+        description=(
+            "variance factor on the propagated priors in the PGO [-]: Simple Match "
+            "variances, (1 - cos) * 100, are far above the measurement error, so the priors "
+            "are weakened to let matched detections count"
+        ),
     )
     use_shares: bool = True
     use_ranges: bool = True
