@@ -1,0 +1,56 @@
+"""``python -m agents --id 3 --scenario FILE --connect tcp/HOST:PORT --run-id RUN``.
+
+The same thing ``swarm agent`` runs. Exit status: 0 done, 2 bad scenario or arguments,
+3 cannot join the network.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from agents.agent import run_agent
+from swarm_runtime.errors import LaunchError, ScenarioError
+from swarm_runtime.scenario import load_scenario
+from swarm_runtime.transport import SessionConfig
+
+
+def add_agent_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--id", type=int, required=True, help="this drone's id (0 .. drones-1)")
+    p.add_argument("--scenario", required=True, help="scenario YAML (the run's scenario.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect")
+    p.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on")
+    p.add_argument("--mode", choices=("client", "peer"), default="client")
+    p.add_argument("--run-id", required=True, help="key namespace of the run")
+    p.add_argument("--log-level", default="WARNING")
+
+
+def agent_main(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s agent %(message)s")
+    try:
+        scenario = load_scenario(args.scenario, args.set)
+    except ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    if not 0 <= args.id < scenario.n_drones:
+        print(f"error: --id {args.id} outside 0..{scenario.n_drones - 1}", file=sys.stderr)
+        return 2
+    session = SessionConfig(mode=args.mode, listen=tuple(args.listen), connect=tuple(args.connect))
+    try:
+        run_agent(scenario, args.id, session, args.run_id)
+    except LaunchError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m agents", description="one drone agent")
+    add_agent_arguments(p)
+    return agent_main(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,242 @@
+"""The drone agent process: Zenoh in, estimator, Zenoh out.
+
+Per frame: on the frame's sensors publish the PVO increment; when every live neighbour's
+PVO of the frame has arrived (or the wait ran out) propagate and match, and publish the
+front-end poses; when every live neighbour's poses of the frame have arrived (or the wait
+ran out) optimize and publish telemetry. Lockstep waits up to the scenario's
+``network.lockstep_timeout_s``; realtime waits a fraction of the frame period.
+
+Every payload is decoded and validated; a malformed one is dropped and counted. Injected
+packet loss is applied on receipt by a seeded draw per (link, topic, frame).
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from types import FrameType
+
+from agents.core import AgentCore
+from swarm_runtime import keys
+from swarm_runtime.errors import MessageError
+from swarm_runtime.faults import LinkLoss
+from swarm_runtime.messages import (
+    ControlMsg,
+    PosesMsg,
+    PvoMsg,
+    SensorsMsg,
+    TelemetryMsg,
+    decode,
+    encode,
+)
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.transport import Bus, Inbound, SessionConfig, open_session
+
+log = logging.getLogger(__name__)
+
+REALTIME_PVO_WAIT = 0.3  # fraction of the frame period waited for neighbours' PVO
+REALTIME_POSES_WAIT = 0.6  # fraction of the frame period waited for their poses
+
+
+@dataclass
+class AgentStats:
+    """Counters of one agent process."""
+
+    frames: int = 0
+    rejected: int = 0
+    dropped_injected: int = 0
+    missing: int = 0
+    late: int = 0
+    rejected_by_key: dict[str, int] = field(default_factory=dict)
+
+
+class Agent:
+    """One drone's agent bound to a :class:`Bus`."""
+
+    def __init__(self, scenario: Scenario, drone: int, bus: Bus, run_id: str) -> None:
+        self.sc = scenario
+        self.drone = drone
+        self.bus = bus
+        self.run = run_id
+        self.core = AgentCore(scenario, drone)
+        self.loss = LinkLoss(scenario.seed, scenario.faults.packet_loss)
+        self.stats = AgentStats()
+        self.alive = {j for j in range(scenario.n_drones) if j != drone}
+        self._alive_lock = threading.Lock()
+        self.stop = threading.Event()
+        self._arrived: dict[tuple[str, int], set[int]] = {}
+        self._future: list[Inbound] = []
+        self._phase = "idle"  # idle -> pvo -> poses -> idle
+        self._deadline = 0.0
+        self._t_start = 0.0
+
+    # -- wiring -----------------------------------------------------------------------
+    def declare(self) -> None:
+        b, r = self.bus, self.run
+        b.subscribe(keys.sensors(r, self.drone), keys.TOPIC_SENSORS)
+        b.subscribe(keys.swarm_all(r, keys.TOPIC_PVO), keys.TOPIC_PVO)
+        b.subscribe(keys.swarm_all(r, keys.TOPIC_POSES), keys.TOPIC_POSES)
+        b.subscribe(keys.control(r), "control")
+        b.watch_liveliness(keys.alive_all(r), self._on_liveliness)
+        b.declare_token(keys.alive(r, self.drone))
+
+    def _on_liveliness(self, key: str, alive: bool) -> None:
+        j = keys.drone_of(key)
+        if j is None or j == self.drone or not 0 <= j < self.sc.n_drones:
+            return
+        with self._alive_lock:
+            (self.alive.add if alive else self.alive.discard)(j)
+
+    # -- main loop --------------------------------------------------------------------
+    def run_forever(self) -> None:
+        while not self.stop.is_set():
+            wait = self._deadline - time.monotonic() if self._phase != "idle" else 0.5
+            item = self.bus.get(min(max(wait, 0.0), 0.5))
+            if item is not None:
+                self._dispatch(item)
+            self._advance()
+
+    def _dispatch(self, item: Inbound) -> None:
+        try:
+            msg = decode(item.payload)
+        except MessageError as err:
+            self._reject(item.key, str(err))
+            return
+        if item.topic == keys.TOPIC_SENSORS and isinstance(msg, SensorsMsg):
+            self.bus.meter.rx(item.topic, item.key, len(item.payload))
+            if msg.drone == self.drone:
+                self._start_frame(msg)
+                return
+        elif item.topic == "control" and isinstance(msg, ControlMsg):
+            self.stop.set()
+            return
+        elif (
+            item.topic in keys.SWARM_TOPICS
+            and isinstance(msg, PvoMsg | PosesMsg)
+            and keys.drone_of(item.key) == msg.drone
+            and msg.drone < self.sc.n_drones
+        ):
+            if msg.drone != self.drone:
+                self._on_neighbour(item, msg)
+            return
+        self._reject(item.key, f"unexpected {type(msg).__name__} on {item.topic}")
+
+    def _reject(self, key: str, why: str) -> None:
+        self.stats.rejected += 1
+        self.stats.rejected_by_key[key] = self.stats.rejected_by_key.get(key, 0) + 1
+        log.debug("rejected a payload on %s: %s", key, why)
+
+    def _on_neighbour(self, item: Inbound, msg: PvoMsg | PosesMsg) -> None:
+        if msg.frame > self.core.frame:
+            self._future.append(item)
+            return
+        if msg.frame < self.core.frame:
+            self.stats.late += 1
+            return
+        self._arrived.setdefault((item.topic, msg.frame), set()).add(msg.drone)
+        if self.loss.dropped(msg.drone, self.drone, item.topic, msg.frame):
+            self.stats.dropped_injected += 1
+            return
+        self.bus.meter.rx(item.topic, item.key, len(item.payload))
+        if isinstance(msg, PvoMsg):
+            self.core.neighbours.on_pvo(msg)
+        else:
+            self.core.neighbours.on_poses(msg)
+
+    def _start_frame(self, msg: SensorsMsg) -> None:
+        if msg.frame <= self.core.frame:
+            return
+        if self._phase != "idle":  # a new frame before this one finished (realtime)
+            self._finish_phase(force=True)
+        self._t_start = time.perf_counter()
+        pvo = self.core.on_sensors(msg)
+        self.bus.put(keys.swarm(self.run, self.drone, keys.TOPIC_PVO), encode(pvo), keys.TOPIC_PVO)
+        self._phase = "pvo"
+        self._deadline = time.monotonic() + self._wait_s(REALTIME_PVO_WAIT)
+        future, self._future = self._future, []
+        for item in future:
+            self._dispatch(item)
+
+    def _wait_s(self, realtime_fraction: float) -> float:
+        if self.sc.mode == "lockstep":
+            return self.sc.network.lockstep_timeout_s
+        return realtime_fraction * self.sc.dt_s
+
+    def _complete(self, topic: str) -> bool:
+        got = self._arrived.get((topic, self.core.frame), set())
+        with self._alive_lock:
+            return self.alive <= got
+
+    def _advance(self) -> None:
+        if self._phase == "pvo" and self._complete(keys.TOPIC_PVO):
+            self._finish_phase()
+        if self._phase == "poses" and self._complete(keys.TOPIC_POSES):
+            self._finish_phase()
+        if self._phase != "idle" and time.monotonic() >= self._deadline:
+            self._finish_phase(force=True)
+
+    def _finish_phase(self, force: bool = False) -> None:
+        """Leave the current phase (``force``: the wait ran out or a new frame came)."""
+        if force:
+            topic = keys.TOPIC_PVO if self._phase == "pvo" else keys.TOPIC_POSES
+            got = self._arrived.get((topic, self.core.frame), set())
+            self.stats.missing += len(self.alive - got)
+        if self._phase == "pvo":
+            poses = self.core.front_end()
+            key = keys.swarm(self.run, self.drone, keys.TOPIC_POSES)
+            self.bus.put(key, encode(poses), keys.TOPIC_POSES)
+            self._phase = "poses"
+            self._deadline = time.monotonic() + self._wait_s(REALTIME_POSES_WAIT)
+            if force and self._complete(keys.TOPIC_POSES):
+                self._finish_phase()
+            return
+        if self._phase == "poses":
+            self._publish_estimate()
+            self._phase = "idle"
+
+    def _publish_estimate(self) -> None:
+        est = self.core.estimate().estimate
+        frame = self.core.frame
+        latency_ms = (time.perf_counter() - self._t_start) * 1e3
+        self.stats.frames += 1
+        tel = TelemetryMsg(
+            frame=frame,
+            drone=self.drone,
+            t_est=est.t_i_j,
+            var=est.var_t,
+            assignment=est.assignment,
+            latency_ms=latency_ms,
+            comm=self.bus.meter.take(),
+            rejected=self.stats.rejected,
+            missing=self.core.neighbours.stale_count(frame, self.sc.estimator.stale_after_frames),
+        )
+        self.bus.put(keys.telemetry(self.run, self.drone), encode(tel), "telemetry", metered=False)
+        for k in [k for k in self._arrived if k[1] < frame]:
+            del self._arrived[k]
+
+
+def run_agent(scenario: Scenario, drone: int, session: SessionConfig, run_id: str) -> AgentStats:
+    """Join the network, run until the world says ``end`` (or SIGTERM/SIGINT), clean up."""
+    if not 0 <= drone < scenario.n_drones:
+        raise ValueError(f"drone id {drone} outside [0, {scenario.n_drones}) of the scenario")
+    stop_requested = threading.Event()
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop_requested.set()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, on_signal)
+    with open_session(session) as zs:
+        bus = Bus(zs)
+        agent = Agent(scenario, drone, bus, run_id)
+        agent.stop = stop_requested
+        try:
+            agent.declare()
+            agent.run_forever()
+        finally:
+            bus.close()
+    log.info("agent %d done: %s", drone, agent.stats)
+    return agent.stats

@@ -1,0 +1,209 @@
+"""``swarm``: a thin command line over the library functions.
+
+    swarm run SCENARIO [--matcher M] [--no-pgo] [--set k=v]... [--out DIR] [--offline]
+    swarm validate SCENARIO [--set k=v]...
+    swarm agent --id I --scenario FILE --connect tcp/HOST:PORT --run-id RUN
+    swarm world SCENARIO --connect tcp/HOST:PORT --run-id RUN
+    swarm report RUN_DIR
+
+Exit status: 0 success, 1 run failed, 2 bad input (scenario, arguments, run directory),
+3 network or launch failure, 130 interrupted. Errors are one clear message, no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from swarm_runtime.errors import LaunchError, ReportError, ScenarioError
+from swarm_runtime.scenario import Scenario, dump_scenario, load_scenario
+
+log = logging.getLogger("swarm")
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    sets = list(args.set)
+    if getattr(args, "matcher", None):
+        sets.append(f"matcher={args.matcher}")
+    if getattr(args, "no_pgo", False):
+        sets.append("pgo.enabled=false")
+    if getattr(args, "mode", None):
+        sets.append(f"mode={args.mode}")
+    return sets
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario, args.set)
+    print(
+        f"{args.scenario}: ok - {sc.name}: {sc.n_drones} drones, {sc.n_frames} frames at "
+        f"{sc.rate_hz:g} Hz, matcher {sc.matcher}, mode {sc.mode}"
+    )
+    if args.print:
+        print(dump_scenario(sc), end="")
+    return 0
+
+
+def _progress_run(sc: Scenario, run: object) -> object:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(
+        TextColumn(f"[bold]{sc.name}[/] {sc.n_drones} drones {sc.matcher}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("{task.fields[info]}"),
+        transient=False,
+    )
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from rich.progress import Progress
+
+    from swarm_runtime.launch import default_run_dir, run_swarm
+    from swarm_runtime.offline import run_offline
+    from swarm_runtime.recorder import Recorder
+    from swarm_runtime.report import format_summary, write_report
+
+    sc = load_scenario(args.scenario, _overrides(args))
+    run_dir = Path(args.out) if args.out else default_run_dir(sc)
+    if run_dir.exists() and any(run_dir.iterdir()) and not args.force:
+        print(
+            f"error: {run_dir} exists and is not empty; choose another --out or add --force",
+            file=sys.stderr,
+        )
+        return 2
+    run_dir.mkdir(parents=True, exist_ok=True)
+    scenario_file = run_dir / "scenario.yaml"
+    scenario_file.write_text(dump_scenario(sc), encoding="utf-8")
+    progress = _progress_run(sc, None)
+    assert isinstance(progress, Progress)
+    with progress:
+        task = progress.add_task("run", total=sc.n_frames, info="starting")
+
+        def on_progress(rec: Recorder, frames: int) -> None:
+            rpe = rec.rpe_so_far
+            progress.update(task, completed=frames, info=f"RPE {rpe:.3f} m")
+
+        if args.offline:
+            run_offline(sc, run_dir, sc.pgo.enabled, on_frame=lambda f, r: on_progress(r, f + 1))
+            ok = True
+        else:
+            result = run_swarm(sc, scenario_file, run_dir, on_progress=on_progress)
+            ok = result.finished
+            progress.update(task, completed=result.frames)
+    try:
+        report = write_report(run_dir)
+    except ReportError as err:
+        print(f"error: the run left no report: {err}", file=sys.stderr)
+        return 1
+    print(format_summary(report))
+    print(f"run directory: {run_dir}")
+    return 0 if ok else 1
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from swarm_runtime.report import format_summary, write_report
+
+    report = write_report(Path(args.run_dir))
+    print(format_summary(report))
+    return 0
+
+
+def cmd_world(args: argparse.Namespace) -> int:
+    from swarm_runtime.transport import SessionConfig
+    from swarm_runtime.world_node import run_world
+
+    sc = load_scenario(args.scenario, _overrides(args))
+    session = SessionConfig(
+        mode=args.session_mode, listen=tuple(args.listen), connect=tuple(args.connect)
+    )
+    stats = run_world(sc, session, args.run_id or sc.network.run_id or "swarm")
+    log.info("world done: %s", stats)
+    return 0
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from agents.__main__ import agent_main
+
+    return agent_main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from agents.__main__ import add_agent_arguments
+
+    p = argparse.ArgumentParser(prog="swarm", description="decentralized swarm localization")
+    p.add_argument("--log-level", default="WARNING", help="DEBUG, INFO, WARNING, ERROR")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def scenario_args(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("scenario", help="scenario YAML file (see docs/scenarios.md)")
+        sp.add_argument(
+            "--set",
+            action="append",
+            default=[],
+            metavar="KEY=VALUE",
+            help="override a field, e.g. --set seed=7 --set faults.packet_loss=0.1",
+        )
+
+    r = sub.add_parser("run", help="launch a swarm on this machine and write a run directory")
+    scenario_args(r)
+    r.add_argument("--matcher", help="none | simple@T | learned (overrides the scenario)")
+    r.add_argument("--no-pgo", action="store_true", help="front end only (the PGO ablation)")
+    r.add_argument("--mode", choices=("lockstep", "realtime"))
+    r.add_argument("--out", help="run directory (default runs/<name>-<time>)")
+    r.add_argument("--force", action="store_true", help="write into a non-empty --out")
+    r.add_argument(
+        "--offline",
+        action="store_true",
+        help="run every agent in this process without Zenoh (same code, lockstep)",
+    )
+    r.set_defaults(func=cmd_run)
+
+    v = sub.add_parser("validate", help="check a scenario file; exit 2 if it is wrong")
+    scenario_args(v)
+    v.add_argument("--print", action="store_true", help="print the resolved scenario")
+    v.set_defaults(func=cmd_validate)
+
+    rep = sub.add_parser("report", help="(re)build metrics.json and plots of a run")
+    rep.add_argument("run_dir")
+    rep.set_defaults(func=cmd_report)
+
+    w = sub.add_parser("world", help="run the simulator process that feeds the agents")
+    scenario_args(w)
+    w.add_argument("--connect", action="append", default=[], help="Zenoh endpoint")
+    w.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on")
+    w.add_argument("--session-mode", choices=("client", "peer", "router"), default="client")
+    w.add_argument("--mode", choices=("lockstep", "realtime"))
+    w.add_argument("--run-id", help="key namespace of the run")
+    w.set_defaults(func=cmd_world)
+
+    a = sub.add_parser("agent", help="run one drone agent (same as python -m agents)")
+    add_agent_arguments(a)
+    a.set_defaults(func=cmd_agent)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=str(args.log_level).upper(), format="%(levelname)s %(message)s")
+    try:
+        code: int = args.func(args)
+        return code
+    except ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except ReportError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except LaunchError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""The world process: runs the simulator and feeds every agent its sensors over Zenoh.
+
+It waits until every agent's liveliness token is up, then publishes frame after frame:
+ground truth to ``sim/<run>/truth`` (recorder only) and each drone's sensors to
+``sim/<run>/drone/<i>/sensors``. Lockstep: before the next frame it waits for the
+telemetry of the current frame from every live agent (up to ``lockstep_timeout_s``).
+Realtime: it ticks on the wall clock. At the end it publishes the ``end`` control message.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+from swarm_runtime import keys
+from swarm_runtime.errors import LaunchError, MessageError
+from swarm_runtime.feed import sensor_messages, truth_message
+from swarm_runtime.messages import ControlMsg, TelemetryMsg, decode, encode
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.transport import Bus, SessionConfig, open_session
+from swarm_runtime.world import World
+
+log = logging.getLogger(__name__)
+
+START_SETTLE_S = 0.3  # [s] after the last token, let subscriptions propagate
+
+
+@dataclass
+class WorldStats:
+    frames: int = 0
+    barrier_timeouts: int = 0
+    deadline_misses: int = 0
+
+
+class _Liveness:
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.alive: set[int] = set()
+        self.lock = threading.Lock()
+        self.changed = threading.Event()
+
+    def on_change(self, key: str, alive: bool) -> None:
+        j = keys.drone_of(key)
+        if j is None or not 0 <= j < self.n:
+            return
+        with self.lock:
+            (self.alive.add if alive else self.alive.discard)(j)
+        self.changed.set()
+
+    def snapshot(self) -> set[int]:
+        with self.lock:
+            return set(self.alive)
+
+
+def wait_for_agents(live: _Liveness, n: int, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while len(live.snapshot()) < n:
+        if time.monotonic() > deadline:
+            missing = sorted(set(range(n)) - live.snapshot())
+            raise LaunchError(
+                f"agents {missing} did not come up within {timeout_s:.0f} s "
+                "(network.start_timeout_s); check their logs"
+            )
+        live.changed.wait(0.1)
+        live.changed.clear()
+
+
+def run_world(scenario: Scenario, session: SessionConfig, run_id: str) -> WorldStats:
+    """Feed the scenario to the agents; return when the last frame is done."""
+    sc, n = scenario, scenario.n_drones
+    stats = WorldStats()
+    with open_session(session) as zs:
+        bus = Bus(zs)
+        try:
+            live = _Liveness(n)
+            bus.watch_liveliness(keys.alive_all(run_id), live.on_change)
+            bus.subscribe(keys.telemetry_all(run_id), "telemetry")
+            wait_for_agents(live, n, sc.network.start_timeout_s)
+            time.sleep(START_SETTLE_S)
+            done: dict[int, set[int]] = {}
+            t0 = time.monotonic()
+            for wf in World(sc).frames():
+                bus.put(keys.truth(run_id), encode(truth_message(wf)), "truth", metered=False)
+                for msg in sensor_messages(wf):
+                    bus.put(keys.sensors(run_id, msg.drone), encode(msg), keys.TOPIC_SENSORS)
+                if sc.mode == "lockstep":
+                    if not _barrier(bus, live, done, wf.frame, sc.network.lockstep_timeout_s):
+                        stats.barrier_timeouts += 1
+                else:
+                    _drain(bus, done)
+                    lag = time.monotonic() - (t0 + (wf.frame + 1) * sc.dt_s)
+                    if lag < 0:
+                        time.sleep(-lag)
+                    else:
+                        stats.deadline_misses += 1
+                stats.frames += 1
+            if sc.mode == "realtime":
+                time.sleep(min(1.0, 5 * sc.dt_s))
+            bus.put(keys.control(run_id), encode(ControlMsg("end", stats.frames)), "control")
+            time.sleep(0.2)
+        finally:
+            bus.close()
+    return stats
+
+
+def _drain(bus: Bus, done: dict[int, set[int]], timeout_s: float = 0.0) -> None:
+    item = bus.get(timeout_s)
+    while item is not None:
+        try:
+            msg = decode(item.payload, expect=TelemetryMsg)
+        except MessageError:
+            msg = None
+        if isinstance(msg, TelemetryMsg):
+            done.setdefault(msg.frame, set()).add(msg.drone)
+        item = bus.get(0.0)
+
+
+def _barrier(
+    bus: Bus, live: _Liveness, done: dict[int, set[int]], frame: int, timeout_s: float
+) -> bool:
+    """Wait until every live agent reported ``frame``; False on timeout."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        if live.snapshot() <= done.get(frame, set()):
+            done.pop(frame, None)
+            return True
+        left = deadline - time.monotonic()
+        if left <= 0:
+            log.warning(
+                "frame %d: no telemetry from %s", frame, live.snapshot() - done.get(frame, set())
+            )
+            return False
+        _drain(bus, done, min(left, 0.05))
