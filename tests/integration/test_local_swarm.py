@@ -1,0 +1,103 @@
+"""Real multi-process runs: a router, a world process and 5 agent processes over Zenoh."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SWARM = [sys.executable, "-m", "swarm_runtime.cli"]
+pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
+
+
+def _run(args: list[str], timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        SWARM + args, cwd=ROOT, capture_output=True, text=True, timeout=timeout, check=False
+    )
+
+
+def _agent_pids() -> set[int]:
+    out = subprocess.run(["pgrep", "-f", "-m", "agents --id"], capture_output=True, text=True)
+    return {int(x) for x in out.stdout.split()} - {os.getpid()}
+
+
+def _metrics(run_dir: Path) -> dict:
+    return json.loads((run_dir / "metrics.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "demo"
+    res = _run(["run", "scenarios/demo.yaml", "--out", str(out), "--set", "duration_s=6"])
+    assert res.returncode == 0, res.stderr + res.stdout
+    return out
+
+
+def test_networked_run_writes_a_complete_run_directory(demo_run: Path) -> None:
+    m = _metrics(demo_run)
+    assert m["drones"] == 5 and m["frames"] == 60 and m["mode"] == "lockstep"
+    assert m["pgo"] is True and m["matcher"] == "simple@0.99"
+    assert 0.0 < m["rpe_rmse_m"] < 5.0
+    assert set(m["rpe_rmse_m_per_drone"]) == {"0", "1", "2", "3", "4"}
+    assert m["match"]["f1"] > 0.5
+    for agent in m["comm"]["per_agent"].values():
+        # PVO and poses: one of each published per frame, four neighbours heard
+        assert agent["tx_msgs_per_s"] == pytest.approx(20.0, rel=0.01)
+        assert agent["rx_msgs_per_s"] == pytest.approx(80.0, rel=0.01)
+        assert set(agent["by_topic"]) == {"pvo", "poses"}
+    assert m["comm"]["sim_feed"]["mean_rx_bytes_per_s"] > 0
+    assert m["latency_ms"]["p50"] > 0
+    for name in ("estimates.csv", "comm.csv", "frames.csv", "scenario.yaml", "run.json"):
+        assert (demo_run / name).stat().st_size > 0
+    for plot in ("trajectories", "rpe", "comm"):
+        assert (demo_run / "plots" / f"{plot}.png").stat().st_size > 1000
+    run = json.loads((demo_run / "run.json").read_text())
+    assert run["finished"] is True
+    assert all(code == 0 for code in run["exit_codes"].values()), run["exit_codes"]
+
+
+def test_networked_lockstep_equals_offline(demo_run: Path, tmp_path: Path) -> None:
+    """The offline driver runs the same agent code: identical estimates, same metrics."""
+    out = tmp_path / "offline"
+    res = _run(
+        ["run", "scenarios/demo.yaml", "--out", str(out), "--set", "duration_s=6", "--offline"]
+    )
+    assert res.returncode == 0, res.stderr
+    a, b = _metrics(demo_run), _metrics(out)
+    assert a["rpe_rmse_m"] == b["rpe_rmse_m"]
+    assert a["match"] == b["match"]
+    for topic in ("pvo", "poses"):
+        ta, tb = (
+            a["comm"]["per_agent"]["0"]["by_topic"][topic],
+            b["comm"]["per_agent"]["0"]["by_topic"][topic],
+        )
+        assert ta["tx_msgs_per_s"] == tb["tx_msgs_per_s"]
+        assert ta["rx_msgs_per_s"] == tb["rx_msgs_per_s"]
+        # same payloads; only the run id in the key differs ("offline" vs 6 hex digits)
+        assert abs(ta["tx_bytes_per_s"] - tb["tx_bytes_per_s"]) <= ta["tx_msgs_per_s"]
+
+
+def test_no_process_left_behind(demo_run: Path) -> None:
+    assert not _agent_pids()
+
+
+def test_bad_scenario_exits_2_without_traceback(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("formation:\n  drones: -3\nsensor: {}\n")
+    res = _run(["run", str(bad), "--out", str(tmp_path / "x")], timeout=60)
+    assert res.returncode == 2
+    assert "bad.yaml" in res.stderr and "formation.drones" in res.stderr
+    assert "sensor" in res.stderr and "Traceback" not in res.stderr
+    res = _run(["validate", str(tmp_path / "missing.yaml")], timeout=60)
+    assert res.returncode == 2 and "no such scenario file" in res.stderr
+
+
+def test_validate_every_shipped_scenario() -> None:
+    for path in sorted((ROOT / "scenarios").glob("*.yaml")):
+        res = _run(["validate", str(path)], timeout=60)
+        assert res.returncode == 0, res.stderr
