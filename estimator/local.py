@@ -32,6 +32,10 @@ from estimator.propagation import ProcessNoise, propagate_priors
 
 MIN_VAR_M2 = 1e-4  # [m^2] floor of any position variance
 MIN_VAR_RAD2 = 1e-6  # [rad^2] floor of any rotation variance
+# Caps: a neighbour unobserved for long keeps a bounded prior, so one bad frame's nearly
+# singular information matrix cannot blow the next prior up (seen: variances of 1e7 m^2).
+MAX_VAR_M2 = 100.0  # [m^2]
+MAX_VAR_RAD2 = 0.25  # [rad^2], about 29 degrees standard deviation
 
 
 @dataclass(frozen=True)
@@ -202,8 +206,8 @@ class LocalEstimator:
             T[m, :3, 3] = fe.match.position[m]
             var_t = np.where(m, fe.match.variance, var_t)
         self.T = T
-        self.var_t = np.maximum(var_t, MIN_VAR_M2)
-        self.var_r = np.maximum(var_r, MIN_VAR_RAD2)
+        self.var_t = np.clip(var_t, MIN_VAR_M2, MAX_VAR_M2)
+        self.var_r = np.clip(var_r, MIN_VAR_RAD2, MAX_VAR_RAD2)
         return self.estimate(fe.match)
 
     def step(self, inp: FrameInput, shares: tuple[Share, ...] = ()) -> FrameEstimate:
