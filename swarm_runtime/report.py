@@ -197,10 +197,14 @@ def load_run(run_dir: Path) -> RunData:
             f"{est_path}: estimates.csv not found; the run recorded no frame. "
             "Check the run's logs and re-run the scenario."
         )
+    estimates = read_table(est_path, ESTIMATE_COLUMNS)
+    # rows arrive in telemetry order; sort them so sums (and metrics) are bit-reproducible
+    order = np.lexsort((estimates["target"], estimates["observer"], estimates["frame"]))
+    estimates = {k: v[order] for k, v in estimates.items()}
     return RunData(
         run_dir=run_dir,
         info=info,
-        estimates=read_table(est_path, ESTIMATE_COLUMNS),
+        estimates=estimates,
         comm=_optional_table(run_dir / "comm.csv", COMM_COLUMNS, ("topic",)),
         frames=_optional_table(run_dir / "frames.csv", FRAME_COLUMNS),
     )
@@ -434,10 +438,15 @@ def _plot_pairs(fig: Any, ax: Any, data: RunData, errors: np.ndarray) -> None:
     _title(ax, data.info, "RPE RMSE per observer-target pair")
 
 
-def write_plots(data: RunData, errors: np.ndarray, plot_dir: Path) -> tuple[Path, ...]:
-    """Draw the four report PNGs into plot_dir. errors: (rows,) RPE of each estimate [m]."""
+MAIN_PLOTS = ("trajectories", "rpe", "comm")  # beside metrics.json; the rest in plots/
+
+
+def write_plots(data: RunData, errors: np.ndarray, run_dir: Path) -> tuple[Path, ...]:
+    """Draw the report PNGs: the three main ones into run_dir, the pair heat map into
+    run_dir/plots. errors: (rows,) RPE of each estimate [m]."""
     from matplotlib.figure import Figure
 
+    plot_dir = run_dir / "plots"
     plot_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for name in ("trajectories", "rpe", "comm", "rpe_pairs"):
@@ -453,7 +462,8 @@ def write_plots(data: RunData, errors: np.ndarray, plot_dir: Path) -> tuple[Path
             _plot_pairs(fig, ax, data, errors)
         if name != "rpe_pairs" and ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-        paths.append(_save(fig, plot_dir / f"{name}.png"))
+        target = run_dir if name in MAIN_PLOTS else plot_dir
+        paths.append(_save(fig, target / f"{name}.png"))
     return tuple(paths)
 
 
@@ -480,12 +490,12 @@ def _write_atomic(path: Path, text: str) -> None:
 
 
 def write_report(run_dir: Path) -> RunReport:
-    """Write ``metrics.json`` (atomically) and ``plots/*.png`` into run_dir."""
+    """Write ``metrics.json`` (atomically) and the plots (PNG) into run_dir."""
     data = load_run(Path(run_dir))
     metrics = to_json_safe(compute_metrics(data))
     path = data.run_dir / "metrics.json"
     _write_atomic(path, json.dumps(metrics, indent=2, allow_nan=False) + "\n")
-    plots = write_plots(data, estimate_errors(data.estimates), data.run_dir / "plots")
+    plots = write_plots(data, estimate_errors(data.estimates), data.run_dir)
     logger.info("report written: %s, %d plots", path, len(plots))
     return RunReport(run_dir=data.run_dir, metrics=metrics, metrics_path=path, plots=plots)
 

@@ -55,7 +55,8 @@ def test_networked_run_writes_a_complete_run_directory(demo_run: Path) -> None:
     for name in ("estimates.csv", "comm.csv", "frames.csv", "scenario.yaml", "run.json"):
         assert (demo_run / name).stat().st_size > 0
     for plot in ("trajectories", "rpe", "comm"):
-        assert (demo_run / "plots" / f"{plot}.png").stat().st_size > 1000
+        assert (demo_run / f"{plot}.png").stat().st_size > 1000
+    assert (demo_run / "plots" / "rpe_pairs.png").stat().st_size > 1000
     run = json.loads((demo_run / "run.json").read_text())
     assert run["finished"] is True
     assert all(code == 0 for code in run["exit_codes"].values()), run["exit_codes"]

@@ -186,7 +186,7 @@ def test_plots_are_non_empty_pngs(run_dir: Path) -> None:
     names = {p.name for p in report.plots}
     assert names == {"trajectories.png", "rpe.png", "comm.png", "rpe_pairs.png"}
     for p in report.plots:
-        assert p.parent == run_dir / "plots"
+        assert p.parent == (run_dir if p.stem != "rpe_pairs" else run_dir / "plots")
         data = p.read_bytes()
         assert data.startswith(PNG_MAGIC) and len(data) > 1000
 
