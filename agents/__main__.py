@@ -6,6 +6,14 @@ The same thing ``swarm agent`` runs. Exit status: 0 done, 2 bad scenario or argu
 
 from __future__ import annotations
 
+import os
+
+# One BLAS thread per process, set before numpy loads: agents are one process per drone,
+# and multi-threaded BLAS across many processes on few cores was measured 3x slower
+# (16-drone PGO solve: 16 ms single-threaded vs 51 ms with default threads on 2 cores).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import argparse
 import logging
 import sys

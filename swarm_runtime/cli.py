@@ -12,6 +12,14 @@ Exit status: 0 success, 1 run failed, 2 bad input (scenario, arguments, run dire
 
 from __future__ import annotations
 
+import os
+
+# One BLAS thread per process, set before numpy loads: agents are one process per drone,
+# and multi-threaded BLAS across many processes on few cores was measured 3x slower
+# (16-drone PGO solve: 16 ms single-threaded vs 51 ms with default threads on 2 cores).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import argparse
 import logging
 import sys

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import secrets
 import signal
 import subprocess
@@ -64,8 +65,16 @@ def default_run_dir(scenario: Scenario, root: Path = Path("runs")) -> Path:
 
 def _spawn(name: str, argv: list[str], log_dir: Path) -> Child:
     f = (log_dir / f"{name}.log").open("wb")
+    env = dict(os.environ)
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")  # one BLAS thread per agent process (see cli.py)
     proc = subprocess.Popen(
-        argv, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True
+        argv,
+        stdout=f,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+        env=env,
     )
     return Child(name, proc, f)
 
