@@ -39,9 +39,21 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
         use_ranges=s.pgo.use_ranges,
         use_shares=s.pgo.use_shares,
         prior_inflation=s.pgo.prior_inflation,
+        observation_var_scale=observation_var_scale(s),
+        ego=s.pgo.ego,
         share_inflation=s.pgo.share_inflation,
         pgo=PgoConfig(huber_delta=s.pgo.huber_delta, max_nfev=s.pgo.max_nfev),
     )
+
+
+SIMPLE_MATCH_VAR_SCALE = 0.03  # see PgoSettings.observation_var_scale
+
+
+def observation_var_scale(scenario: Scenario) -> float:
+    """The PGO's factor on matcher variances: the scenario's, else the matcher default."""
+    if scenario.pgo.observation_var_scale is not None:
+        return scenario.pgo.observation_var_scale
+    return SIMPLE_MATCH_VAR_SCALE if scenario.matcher.startswith("simple") else 1.0
 
 
 def initial_state(scenario: Scenario, drone: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -124,6 +136,7 @@ class AgentCore:
             t=fe.t_i_j.astype(np.float32),
             var=fe.var.astype(np.float32),
             observed=fe.match.matched.copy(),
+            ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0).astype(np.float32),
         )
 
     def estimate(self) -> FrameOutput:
@@ -135,6 +148,7 @@ class AgentCore:
                 t=p.t,
                 var=p.var,
                 observed=p.observed if p.observed.size else np.zeros(p.ids.size, dtype=bool),
+                ranges_m=np.where(p.ranges_m >= 0, p.ranges_m, np.nan) if p.ranges_m.size else None,
             )
             for p in self.neighbours.shares(self.frame)
         )

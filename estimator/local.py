@@ -28,7 +28,13 @@ import numpy as np
 from estimator.geometry import make_pose
 from estimator.matching.base import Matcher, MatchInput, MatchResult
 from estimator.pgo.solve import PgoConfig, PoseGraph, solve
-from estimator.propagation import ProcessNoise, propagate_priors
+from estimator.propagation import (
+    ProcessNoise,
+    bound_covariance,
+    propagate_covariance,
+    propagate_priors,
+    sqrt_information,
+)
 
 MIN_VAR_M2 = 1e-4  # [m^2] floor of any position variance
 MIN_VAR_RAD2 = 1e-6  # [rad^2] floor of any rotation variance
@@ -36,6 +42,8 @@ MIN_VAR_RAD2 = 1e-6  # [rad^2] floor of any rotation variance
 # singular information matrix cannot blow the next prior up (seen: variances of 1e7 m^2).
 MAX_VAR_M2 = 100.0  # [m^2]
 MAX_VAR_RAD2 = 0.25  # [rad^2], about 29 degrees standard deviation
+_LO = np.array([MIN_VAR_RAD2] * 3 + [MIN_VAR_M2] * 3)
+_HI = np.array([MAX_VAR_RAD2] * 3 + [MAX_VAR_M2] * 3)
 
 
 @dataclass(frozen=True)
@@ -45,6 +53,9 @@ class EstimatorConfig:
     use_observations: False for matcher ``none`` (no detections, ranges or shares).
     uwb_sigma_m: UWB range std [m]. share_inflation: variance factor on shared
     observations [-]. prior_inflation: variance factor on the propagated priors in the PGO.
+    observation_var_scale: factor on the matcher's variances (own and shared) in the PGO.
+    ego: estimate the observer's own odometry error of the frame as one variable shared by
+    all priors (see :class:`estimator.pgo.PoseGraph` ``ego_sigma``).
     """
 
     n_drones: int
@@ -57,6 +68,8 @@ class EstimatorConfig:
     use_shares: bool = True
     share_inflation: float = 1.0
     prior_inflation: float = 1.0
+    observation_var_scale: float = 1.0
+    ego: bool = True
     pgo: PgoConfig = field(default_factory=PgoConfig)
 
 
@@ -66,6 +79,8 @@ class Share:
 
     ids: (K,) targets. t: (K, 3) t_src_j [m; src's body frame]. var: (K,) [m^2].
     observed: (K,) bool, src matched the target to a detection; only those become factors.
+    ranges_m: (K,) src's own UWB range to each target [m], nan = none; these become
+    rotation-free pair-range factors ||t_i_j - t_i_src|| = d.
     """
 
     src: int
@@ -73,6 +88,7 @@ class Share:
     t: np.ndarray
     var: np.ndarray
     observed: np.ndarray
+    ranges_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -95,17 +111,20 @@ class FrameInput:
 class FrontEnd:
     """Propagated priors and matcher output over the P = N - 1 neighbours.
 
-    ids: (P,). T_prior: (P, 4, 4). var_t: (P,) [m^2]. var_r: (P,) [rad^2].
-    ranges_m: (P,) [m]. lever: (P, 3) neighbours' odometry steps [m]. match: MatchResult.
+    ids: (P,). T_prior: (P, 4, 4). cov: (P, 6, 6) prior covariance over [phi (rad), t (m)].
+    ranges_m: (P,) [m]. match: MatchResult.
     """
 
     ids: np.ndarray
     T_prior: np.ndarray
-    var_t: np.ndarray
-    var_r: np.ndarray
+    cov: np.ndarray
     ranges_m: np.ndarray
-    lever: np.ndarray
     match: MatchResult
+
+    @property
+    def var_t(self) -> np.ndarray:
+        """(P,) isotropic prior position variance, trace / 3 [m^2]."""
+        return np.trace(self.cov[:, 3:, 3:], axis1=1, axis2=2) / 3.0
 
     @property
     def t_i_j(self) -> np.ndarray:
@@ -154,10 +173,28 @@ class LocalEstimator:
         self.matcher = matcher
         self.others = np.array([j for j in range(n) if j != i], dtype=np.int64)
         self.T = np.asarray(T_i_j, dtype=float).reshape(n, 4, 4)[self.others].copy()
-        self.var_t = np.asarray(var_t, dtype=float).reshape(n)[self.others].copy()
-        self.var_r = np.asarray(var_r, dtype=float).reshape(n)[self.others].copy()
+        vt = np.asarray(var_t, dtype=float).reshape(n)[self.others]
+        vr = np.asarray(var_r, dtype=float).reshape(n)[self.others]
+        self.cov = np.zeros((n - 1, 6, 6))
+        self.cov[:, [0, 1, 2], [0, 1, 2]] = vr[:, None]
+        self.cov[:, [3, 4, 5], [3, 4, 5]] = vt[:, None]
         self._index = {int(j): k for k, j in enumerate(self.others)}
         self._front: FrontEnd | None = None
+
+    @property
+    def var_t(self) -> np.ndarray:
+        """(P,) isotropic position variance of each neighbour [m^2]."""
+        return np.trace(self.cov[:, 3:, 3:], axis1=1, axis2=2) / 3.0
+
+    @property
+    def var_r(self) -> np.ndarray:
+        """(P,) isotropic rotation variance of each neighbour [rad^2]."""
+        return np.trace(self.cov[:, :3, :3], axis1=1, axis2=2) / 3.0
+
+    @property
+    def _ego_on(self) -> bool:
+        c = self.config
+        return c.ego and c.pgo_enabled and c.use_observations
 
     def estimate(self, match: MatchResult | None = None) -> FrameEstimate:
         """The current state as a :class:`FrameEstimate` over all N drones."""
@@ -178,15 +215,16 @@ class LocalEstimator:
         stale = ~np.asarray(inp.fresh, dtype=bool)[o]
         dT_j = np.asarray(inp.dT_others, dtype=float)[o]
         T = propagate_priors(self.T, inp.dT_self, dT_j)
-        var_t = self.var_t + cfg.noise.relative_var_t(T[:, :3, 3], stale)
-        var_r = self.var_r + cfg.noise.relative_var_r(stale)
+        cov = propagate_covariance(
+            self.cov, self.T, T, inp.dT_self, dT_j, cfg.noise, stale, not self._ego_on
+        )
+        cov = bound_covariance(cov, _LO, _HI)
         ranges = np.asarray(inp.ranges_m, dtype=float)[o]
         if cfg.use_observations:
             match = self.matcher.match(MatchInput(T[:, :3, 3], o, ranges, inp.bearings))
         else:
             match = _no_match(T)
-        lever = np.einsum("pba,pb->pa", dT_j[:, :3, :3], dT_j[:, :3, 3])
-        self._front = FrontEnd(o.copy(), T, var_t, var_r, ranges, lever, match)
+        self._front = FrontEnd(o.copy(), T, cov, ranges, match)
         return self._front
 
     def update(self, shares: tuple[Share, ...] = ()) -> FrameEstimate:
@@ -195,19 +233,25 @@ class LocalEstimator:
         if fe is None:
             raise RuntimeError("update() called before predict()")
         self._front = None
-        T, var_t, var_r = fe.T_prior.copy(), fe.var_t, fe.var_r
+        T, cov = fe.T_prior.copy(), fe.cov.copy()
         if cfg.use_observations and cfg.pgo_enabled:
-            graph = self._graph(fe, self._share_factors(shares) if cfg.use_shares else None)
+            graph = self._graph(
+                fe,
+                self._share_factors(shares) if cfg.use_shares else None,
+                self._pair_factors(shares) if cfg.use_shares and cfg.use_ranges else None,
+            )
             sol = solve(graph, cfg.pgo)
             T = make_pose(sol.R, sol.t)
-            var_t, var_r = sol.var_t, sol.var_r
+            assert sol.cov is not None
+            cov = sol.cov
         elif cfg.use_observations:
             m = fe.match.matched
             T[m, :3, 3] = fe.match.position[m]
-            var_t = np.where(m, fe.match.variance, var_t)
+            cov[m, 3:, :] = 0.0
+            cov[m, :, 3:] = 0.0
+            cov[m, 3:, 3:] = fe.match.variance[m, None, None] * np.eye(3)
         self.T = T
-        self.var_t = np.clip(var_t, MIN_VAR_M2, MAX_VAR_M2)
-        self.var_r = np.clip(var_r, MIN_VAR_RAD2, MAX_VAR_RAD2)
+        self.cov = bound_covariance(0.5 * (cov + np.swapaxes(cov, 1, 2)), _LO, _HI)
         return self.estimate(fe.match)
 
     def step(self, inp: FrameInput, shares: tuple[Share, ...] = ()) -> FrameEstimate:
@@ -215,7 +259,9 @@ class LocalEstimator:
         self.predict(inp)
         return self.update(shares)
 
-    def _graph(self, fe: FrontEnd, shares: _Factors | None) -> PoseGraph:
+    def _graph(
+        self, fe: FrontEnd, shares: _Factors | None, pairs: _Factors | None = None
+    ) -> PoseGraph:
         cfg, match, ranges = self.config, fe.match, fe.ranges_m
         m = np.flatnonzero(match.matched)
         r = np.flatnonzero(np.isfinite(ranges)) if cfg.use_ranges else np.zeros(0, np.int64)
@@ -225,20 +271,49 @@ class LocalEstimator:
         return PoseGraph(
             prior_R=fe.T_prior[:, :3, :3],
             prior_t=fe.T_prior[:, :3, 3],
-            prior_var_t=fe.var_t * cfg.prior_inflation,
-            prior_var_r=fe.var_r,
+            prior_var_t=fe.var_t,
+            prior_var_r=np.trace(fe.cov[:, :3, :3], axis1=1, axis2=2) / 3.0,
             obs_idx=m,
             obs_t=match.position[m],
-            obs_var=np.maximum(match.variance[m], MIN_VAR_M2),
+            obs_var=np.maximum(match.variance[m] * cfg.observation_var_scale, MIN_VAR_M2),
             range_idx=r,
             range_m=ranges[r],
             range_var=np.full(r.size, max(cfg.uwb_sigma_m**2, MIN_VAR_M2)),
             share_src=shares[0],
             share_dst=shares[1],
             share_t=shares[2],
-            share_var=shares[3],
-            prior_lever=fe.lever,
+            share_var=np.maximum(shares[3] * cfg.observation_var_scale, MIN_VAR_M2),
+            prior_sqrt_info=sqrt_information(_inflate(fe.cov, cfg.prior_inflation)),
+            ego_sigma=np.array([cfg.noise.rot_sigma_rad] * 3 + [cfg.noise.trans_sigma_m] * 3)
+            if self._ego_on
+            else None,
+            pair_src=pairs[0] if pairs else np.zeros(0, np.int64),
+            pair_dst=pairs[1] if pairs else np.zeros(0, np.int64),
+            pair_m=pairs[2][:, 0] if pairs else np.zeros(0),
+            pair_var=pairs[3] if pairs else np.zeros(0),
         )
+
+    def _pair_factors(self, shares: tuple[Share, ...]) -> _Factors | None:
+        """Neighbours' own UWB ranges as (src, dst, d (Q, 1), var) pair-range factors."""
+        cfg = self.config
+        src_l, dst_l, d_l = [], [], []
+        for sh in shares:
+            s = self._index.get(int(sh.src))
+            if s is None or sh.ranges_m is None:
+                continue
+            ids = np.asarray(sh.ids, dtype=np.int64).reshape(-1)
+            d = np.asarray(sh.ranges_m, dtype=float).reshape(-1)
+            if d.size != ids.size:
+                continue
+            ok = np.isfinite(d) & (d > 0) & (ids != sh.src) & (ids >= 0) & (ids < cfg.n_drones)
+            src_l.append(np.full(int(ok.sum()), s))
+            dst_l.append(np.array([self._index.get(int(j), -1) for j in ids[ok]], dtype=np.int64))
+            d_l.append(d[ok])
+        if not src_l or sum(a.size for a in src_l) == 0:
+            return None
+        d_all = np.concatenate(d_l)
+        var = np.full(d_all.size, max(cfg.uwb_sigma_m**2, MIN_VAR_M2))
+        return np.concatenate(src_l), np.concatenate(dst_l), d_all[:, None], var
 
     def _share_factors(self, shares: tuple[Share, ...]) -> _Factors:
         """Neighbours' observed same-frame positions as (src, dst, t, var) factor arrays."""
@@ -269,6 +344,13 @@ class LocalEstimator:
 
 
 _Factors = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _inflate(cov: np.ndarray, factor: float) -> np.ndarray:
+    """Scale the position block (and its correlations) of (P, 6, 6) covariances."""
+    s = np.array([1.0, 1.0, 1.0] + [np.sqrt(factor)] * 3)
+    out: np.ndarray = cov * s[:, None] * s[None, :]
+    return out
 
 
 def _no_match(T: np.ndarray) -> MatchResult:

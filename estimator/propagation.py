@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimator.geometry import propagate_relative
+from estimator.geometry import propagate_relative, skew
 
 
 @dataclass(frozen=True)
@@ -50,3 +50,59 @@ def propagate_priors(T_i_j: np.ndarray, dT_i: np.ndarray, dT_j: np.ndarray) -> n
     Returns (P, 4, 4) neighbours in observer frame at t.
     """
     return propagate_relative(T_i_j, dT_i, dT_j)
+
+
+def propagate_covariance(
+    cov: np.ndarray,
+    T_prev: np.ndarray,
+    T_new: np.ndarray,
+    dT_i: np.ndarray,
+    dT_j: np.ndarray,
+    noise: ProcessNoise,
+    stale: np.ndarray,
+    include_observer: bool = True,
+) -> np.ndarray:
+    """First-order propagation of each neighbour's 6 x 6 error covariance.
+
+    Error state of T_i_j: R = R_hat Exp(dphi), t = t_hat + dt, over x = [dphi (rad), dt (m)].
+    With T' = inv(dT_i) T dT_j: dphi' = R_dTj^T dphi, dt' = R_dTi^T dt - R_dTi^T R_hat
+    skew(p_dTj) dphi; the observer's rotation noise m enters as dphi' -= R'^T m and
+    dt' += skew(t') m (so it couples rotation and position), the translation noises of both
+    drones and the neighbour's rotation noise add isotropically.
+
+    cov: (P, 6, 6). T_prev, T_new: (P, 4, 4) before / after. dT_i: (4, 4). dT_j: (P, 4, 4).
+    stale: (P,) bool, noise times ``noise.stale_factor``. include_observer: False when the
+    observer's own odometry error is estimated as a common variable (the PGO's ego
+    variable) instead of being added to every neighbour independently. Returns (P, 6, 6).
+    """
+    p = cov.shape[0]
+    Ri_t = dT_i[:3, :3].T
+    F = np.zeros((p, 6, 6))
+    F[:, :3, :3] = np.swapaxes(dT_j[:, :3, :3], 1, 2)
+    F[:, 3:, 3:] = Ri_t
+    F[:, 3:, :3] = -Ri_t @ T_prev[:, :3, :3] @ skew(dT_j[:, :3, 3])
+    G = np.concatenate([-np.swapaxes(T_new[:, :3, :3], 1, 2), skew(T_new[:, :3, 3])], axis=1)
+    sr2, st2 = noise.rot_sigma_rad**2, noise.trans_sigma_m**2
+    Q = sr2 * (G @ np.swapaxes(G, 1, 2)) if include_observer else np.zeros((p, 6, 6))
+    Q[:, :3, :3] += sr2 * np.eye(3)
+    Q[:, 3:, 3:] += (2.0 if include_observer else 1.0) * st2 * np.eye(3)
+    Q *= np.where(stale, noise.stale_factor, 1.0)[:, None, None]
+    out: np.ndarray = F @ cov @ np.swapaxes(F, 1, 2) + Q
+    return 0.5 * (out + np.swapaxes(out, 1, 2))
+
+
+def sqrt_information(cov: np.ndarray) -> np.ndarray:
+    """W with W^T W = inv(cov), stacked. cov: (P, 6, 6) symmetric positive definite."""
+    info = np.linalg.inv(cov)
+    info = 0.5 * (info + np.swapaxes(info, 1, 2))
+    L = np.linalg.cholesky(info)
+    out: np.ndarray = np.swapaxes(L, 1, 2)
+    return out
+
+
+def bound_covariance(cov: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Scale rows/columns so each variance lies in [lo, hi] (6,), keeping correlations."""
+    d = np.clip(np.diagonal(cov, axis1=1, axis2=2), 1e-300, None)
+    s = np.sqrt(np.clip(d, lo, hi) / d)
+    out: np.ndarray = cov * s[:, :, None] * s[:, None, :]
+    return out

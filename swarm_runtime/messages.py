@@ -83,6 +83,8 @@ class PosesMsg:
     var: np.ndarray  # (K,) isotropic variance [m^2]
     # (K,) bool: target matched to a detection by the sender this frame; (0,) = not given
     observed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    # (K,) the sender's own UWB range to each target [m], -1 = none; (0,) = not given
+    ranges_m: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.float32))
 
 
 @dataclass(frozen=True)
@@ -162,6 +164,7 @@ def encode(msg: Message) -> bytes:
                 _arr(msg.var, F32),
                 np.packbits(np.asarray(msg.observed, dtype=bool)).tobytes(),
                 int(np.asarray(msg.observed).size),
+                _arr(msg.ranges_m, F32),
             ]
         )
     if isinstance(msg, TelemetryMsg):
@@ -288,13 +291,16 @@ def _decode_pvo(f: list[Any]) -> PvoMsg:
 
 
 def _decode_poses(f: list[Any]) -> PosesMsg:
-    _expect(f, 9, "poses")
+    _expect(f, 10, "poses")
     ids = _ids(f[4], "ids", MAX_DRONES)
     k = len(ids)
     n_obs = _int(f[8], "observed count", 0, k)
     if n_obs not in (0, k) or not isinstance(f[7], bytes) or len(f[7]) != (n_obs + 7) // 8:
         raise MessageError(f"observed must be a packed bit field of 0 or {k} flags")
     observed = np.unpackbits(np.frombuffer(f[7], dtype=np.uint8), count=n_obs).astype(bool)
+    if not isinstance(f[9], bytes) or len(f[9]) not in (0, 4 * k):
+        raise MessageError(f"ranges_m must be 0 or {k} float32 values")
+    ranges = _array(f[9], F32, (len(f[9]) // 4,), "ranges_m").astype(float)
     return PosesMsg(
         frame=_int(f[2], "frame", 0, 2**31),
         drone=_int(f[3], "drone", 0, MAX_DRONES - 1),
@@ -302,6 +308,7 @@ def _decode_poses(f: list[Any]) -> PosesMsg:
         t=_array(f[5], F32, (k, 3), "t").astype(float),
         var=_array(f[6], F32, (k,), "var").astype(float),
         observed=observed,
+        ranges_m=ranges,
     )
 
 

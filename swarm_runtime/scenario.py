@@ -80,8 +80,15 @@ class FormationConfig(_Model):
     altitude_m: PositiveFloat = 1.5
     altitude_spread_m: NonNegFloat = 0.5
     spin_rad_s: float = 0.1
-    yaw_wobble_deg: Annotated[float, Field(ge=0.0, le=180.0)] = 60.0
+    yaw_wobble_deg: Annotated[float, Field(ge=0.0, le=180.0)] = 20.0
     yaw_wobble_hz: NonNegFloat = 0.1
+    facing: Literal["path", "centre"] = Field(
+        default="centre",
+        description=(
+            "base yaw: toward the formation centre (teammates in the 180-degree camera's "
+            "view, as in relative-localization formation flights) or along the path heading"
+        ),
+    )
 
 
 class TrajectoryConfig(_Model):
@@ -153,12 +160,20 @@ class PgoSettings(_Model):
         description="variance factor on neighbours' shared same-frame observations [-]",
     )
     prior_inflation: Annotated[float, Field(ge=1.0)] = Field(
-        default=10.0,
+        default=1.0, description="variance factor on the propagated priors in the PGO [-]"
+    )
+    observation_var_scale: Annotated[float, Field(gt=0.0)] | None = Field(
+        default=None,
         description=(
-            "variance factor on the propagated priors in the PGO [-]: Simple Match "
-            "variances, (1 - cos) * 100, are far above the measurement error, so the priors "
-            "are weakened to let matched detections count"
+            "factor on the matcher's variances (own detections and neighbours' shared "
+            "observations) in the PGO [-]. Default: 0.03 for Simple Match, whose (1 - cos) * "
+            "100 variance (about 0.1 m^2 at cos 0.999) is some 30 x the measured error of a "
+            "matched range x bearing (about 0.003 m^2 per axis); 1 otherwise"
         ),
+    )
+    ego: bool = Field(
+        default=True,
+        description="estimate the drone's own odometry error per frame as one shared variable",
     )
     use_shares: bool = True
     use_ranges: bool = True

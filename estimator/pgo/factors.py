@@ -143,3 +143,28 @@ def share_factor(
     jac_phi_i = -(skew(u) @ right_jacobian(phi_i)) * inv_s
     jac_t_j = -Rt * inv_s
     return ShareEval(residual=residual, jac_phi_i=jac_phi_i, jac_t_i=-jac_t_j, jac_t_j=jac_t_j)
+
+
+@dataclass(frozen=True)
+class PairRangeEval:
+    """residual: (Q,); jac_a, jac_b: (Q, 3) dr/dt_a, dr/dt_b."""
+
+    residual: np.ndarray
+    jac_a: np.ndarray
+    jac_b: np.ndarray
+
+
+def pair_range_factor(
+    t_a: np.ndarray, t_b: np.ndarray, d: np.ndarray, sigma: np.ndarray
+) -> PairRangeEval:
+    """A neighbour's UWB range between two drones, r = (||t_b - t_a|| - d) / sigma.
+
+    It needs no rotation: the distance is the same in every frame.
+    t_a: (Q, 3) position of the ranging neighbour [m; reference body frame].
+    t_b: (Q, 3) position of the ranged drone [m; reference body frame] (zeros = reference).
+    d: (Q,) measured range [m]. sigma: (Q,) range standard deviation [m].
+    """
+    inv_s = 1.0 / sigma
+    diff = t_b - t_a
+    u = unit(diff) * inv_s[:, None]
+    return PairRangeEval(residual=(np.linalg.norm(diff, axis=1) - d) * inv_s, jac_a=-u, jac_b=u)

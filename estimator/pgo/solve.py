@@ -16,19 +16,21 @@ about 4 ms per solve (see tests/estimator/test_solve.py::test_solve_timing).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.optimize import least_squares
 
-from estimator.geometry import so3_exp
+from estimator.geometry import skew, so3_exp
 from estimator.pgo.factors import (
+    PairRangeEval,
     PointEval,
     PriorEval,
     RangeEval,
     ShareEval,
     detection_factor,
+    pair_range_factor,
     prior_factor,
     range_factor,
     share_factor,
@@ -65,6 +67,17 @@ class PoseGraph:
     share_var: (S,) isotropic variance of share_t [m^2].
     prior_lever: (P, 3) each neighbour's odometry step in its frame at t [m] (see
         :func:`estimator.pgo.factors.prior_factor`); zeros = a plain position prior.
+    prior_sqrt_info: (P, 6, 6) optional full prior: residual W_j [phi_j, t_j - t_prior_j]
+        with W_j^T W_j = inv(cov_j) over [phi (rad), t (m)]; replaces the isotropic
+        variances and the lever (cross-covariance carries the rotation-position coupling).
+    ego_sigma: (6,) optional [rad x 3, m x 3] std of the reference drone's own odometry
+        error this frame. It adds one 6-DoF variable e = [d, eps], shared by every prior:
+        the priors move as T_prior(e) = Exp(-e) T_prior (to first order), so a detection of
+        one neighbour also corrects the others (their priors share the reference's
+        odometry error). Needs prior_sqrt_info.
+    pair_src: (Q,) variable index of a neighbour that measured a UWB range; pair_dst: (Q,)
+        the ranged drone's variable index or -1 for the reference; pair_m: (Q,) range [m];
+        pair_var: (Q,) its variance [m^2]. Optional (None = none).
     """
 
     prior_R: np.ndarray
@@ -82,6 +95,12 @@ class PoseGraph:
     share_t: np.ndarray
     share_var: np.ndarray
     prior_lever: np.ndarray | None = None
+    prior_sqrt_info: np.ndarray | None = None
+    ego_sigma: np.ndarray | None = None
+    pair_src: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    pair_dst: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    pair_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    pair_var: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         p = np.asarray(self.prior_t).reshape(-1, 3).shape[0]
@@ -104,7 +123,16 @@ class PoseGraph:
             "prior_lever": np.zeros((p, 3))
             if self.prior_lever is None
             else _f(self.prior_lever, (p, 3)),
+            "prior_sqrt_info": None
+            if self.prior_sqrt_info is None
+            else _f(self.prior_sqrt_info, (p, 6, 6)),
+            "ego_sigma": None if self.ego_sigma is None else _f(self.ego_sigma, (6,)),
         }
+        q = _i(self.pair_src).size
+        fields["pair_src"] = _i(self.pair_src)
+        fields["pair_dst"] = _i(self.pair_dst)
+        fields["pair_m"] = _f(self.pair_m, (q,))
+        fields["pair_var"] = _f(self.pair_var, (q,))
         for name, value in fields.items():
             object.__setattr__(self, name, value)
         idx = np.concatenate([self.obs_idx, self.range_idx, self.share_src])
@@ -114,6 +142,11 @@ class PoseGraph:
             raise ValueError(f"share_dst out of range [-1, {p})")
         if np.any(self.share_src == self.share_dst):
             raise ValueError("share_src and share_dst must differ")
+        pidx = np.concatenate([self.pair_src, self.pair_dst[self.pair_dst >= 0]])
+        if pidx.size and (pidx.min() < 0 or pidx.max() >= p or self.pair_dst.size != q):
+            raise ValueError(f"pair range variable index out of range [0, {p})")
+        if self.ego_sigma is not None and self.prior_sqrt_info is None:
+            raise ValueError("ego_sigma needs prior_sqrt_info")
 
     @property
     def n_vars(self) -> int:
@@ -160,6 +193,7 @@ class SolveResult:
     cost: float
     nfev: int
     success: bool
+    cov: np.ndarray | None = None  # (P, 6, 6) posterior blocks over [phi (rad), t (m)]
 
 
 def masked_huber(mask: np.ndarray, delta: float) -> Callable[[np.ndarray], np.ndarray]:
@@ -192,7 +226,10 @@ class _Problem:
     def __init__(self, g: PoseGraph) -> None:
         self.g = g
         p, m, k, s = g.n_vars, g.obs_idx.size, g.range_idx.size, g.share_src.size
-        self.n_res = 6 * p + 3 * m + k + 3 * s
+        self.ego = g.ego_sigma is not None
+        q = g.pair_src.size
+        self.n_res = 6 * p + 3 * m + k + 3 * s + q + (6 if self.ego else 0)
+        self.n_x = 6 * p + (6 if self.ego else 0)
         self.sig_r, self.sig_t = np.sqrt(g.prior_var_r), np.sqrt(g.prior_var_t)
         self.sig_o, self.sig_d = np.sqrt(g.obs_var), np.sqrt(g.range_var)
         self.sig_s = np.sqrt(g.share_var)
@@ -208,10 +245,16 @@ class _Problem:
         self.sh_ti_cols = self.sh_phi_cols + 3
         self.has_dst = g.share_dst >= 0
         self.sh_tj_cols = 6 * g.share_dst[self.has_dst][:, None] + 3 + a3
-        self.robust_mask = np.arange(self.n_res) >= 6 * p
+        rows = np.arange(self.n_res)
+        self.robust_mask = (rows >= 6 * p) & (rows < 6 * p + 3 * m + k + 3 * s + q)
+        self.pr_rows = 6 * p + 3 * m + k + 3 * s + np.arange(q)
+        self.pr_a_cols = 6 * g.pair_src[:, None] + 3 + np.arange(3)
+        self.pr_has_b = g.pair_dst >= 0
+        self.pr_b_cols = 6 * g.pair_dst[self.pr_has_b][:, None] + 3 + np.arange(3)
+        self.sig_pr = np.sqrt(g.pair_var)
 
     def _unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        xb = x.reshape(-1, 6)
+        xb = x[: 6 * self.g.n_vars].reshape(-1, 6)
         return xb[:, :3], xb[:, 3:]
 
     def _evals(self, x: np.ndarray) -> tuple[PriorEval, PointEval, RangeEval, ShareEval]:
@@ -227,36 +270,86 @@ class _Problem:
             share_factor(g.prior_R[src], phi[src], t[src], t_dst, g.share_t, self.sig_s),
         )
 
+    def _full_prior(self, x: np.ndarray) -> np.ndarray:
+        """(P, 6) whitened residual of the full-covariance prior."""
+        W = self.g.prior_sqrt_info
+        assert W is not None
+        phi, t = self._unpack(x)
+        d = np.concatenate([phi, t - self.g.prior_t], axis=1)
+        if self.ego:
+            d = d - (self._ego_jac() @ x[-6:])
+        out: np.ndarray = (W @ d[:, :, None])[:, :, 0]
+        return out
+
+    def _ego_jac(self) -> np.ndarray:
+        """(P, 6, 6) d(prior position T_prior(e)) / de, minus-signed as used in d."""
+        g = self.g
+        A = np.zeros((g.n_vars, 6, 6))
+        A[:, :3, :3] = -np.swapaxes(g.prior_R, 1, 2)
+        A[:, 3:, :3] = skew(g.prior_t)
+        A[:, 3:, 3:] = -np.eye(3)
+        return A
+
+    def _pairs(self, x: np.ndarray) -> PairRangeEval:
+        g = self.g
+        _, t = self._unpack(x)
+        t_b = np.zeros((g.pair_src.size, 3))
+        t_b[self.pr_has_b] = t[g.pair_dst[self.pr_has_b]]
+        return pair_range_factor(t[g.pair_src], t_b, g.pair_m, self.sig_pr)
+
     def residual(self, x: np.ndarray) -> np.ndarray:
         pr, ob, rg, sh = self._evals(x)
-        parts = [pr.residual.ravel(), ob.residual.ravel(), rg.residual, sh.residual.ravel()]
+        prior = pr.residual if self.g.prior_sqrt_info is None else self._full_prior(x)
+        parts = [prior.ravel(), ob.residual.ravel(), rg.residual, sh.residual.ravel()]
+        parts.append(self._pairs(x).residual)
+        if self.ego:
+            assert self.g.ego_sigma is not None
+            parts.append(x[-6:] / self.g.ego_sigma)
         return np.concatenate(parts)
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         pr, ob, rg, sh = self._evals(x)
         J = np.zeros((self.n_res, x.size))
-        diag = np.arange(x.size)
-        J[diag, diag] = pr.jac_diag.ravel()
         p = self.g.n_vars
-        a3 = np.arange(3)
-        rows = 6 * np.arange(p)[:, None] + 3 + a3
-        J[rows[:, :, None], (rows - 3)[:, None, :]] = pr.jac_t_phi
+        if self.g.prior_sqrt_info is not None:
+            blk = 6 * np.arange(p)[:, None] + np.arange(6)
+            J[blk[:, :, None], blk[:, None, :]] = self.g.prior_sqrt_info
+            if self.ego:
+                assert self.g.ego_sigma is not None
+                J[: 6 * p, 6 * p :] = -(self.g.prior_sqrt_info @ self._ego_jac()).reshape(-1, 6)
+                e = np.arange(6)
+                J[self.n_res - 6 + e, 6 * p + e] = 1.0 / self.g.ego_sigma
+        else:
+            diag = np.arange(x.size)
+            J[diag, diag] = pr.jac_diag.ravel()
+            a3 = np.arange(3)
+            rows = 6 * np.arange(p)[:, None] + 3 + a3
+            J[rows[:, :, None], (rows - 3)[:, None, :]] = pr.jac_t_phi
         J[self.obs_rows[:, :, None], self.obs_cols[:, None, :]] = ob.jac_t
         J[self.rng_rows[:, None], self.rng_cols] = rg.jac_t
         J[self.sh_rows[:, :, None], self.sh_phi_cols[:, None, :]] = sh.jac_phi_i
         J[self.sh_rows[:, :, None], self.sh_ti_cols[:, None, :]] = sh.jac_t_i
+        pe = self._pairs(x)
+        J[self.pr_rows[:, None], self.pr_a_cols] = pe.jac_a
+        J[self.pr_rows[self.pr_has_b][:, None], self.pr_b_cols] = pe.jac_b[self.pr_has_b]
         rows_j = self.sh_rows[self.has_dst]
         J[rows_j[:, :, None], self.sh_tj_cols[:, None, :]] = sh.jac_t_j[self.has_dst]
         return J
 
 
-def _covariance_diag(J: np.ndarray) -> np.ndarray:
-    """Diagonal of inv(J^T J); Cholesky, pseudo-inverse fallback. J: (m, n) -> (n,)."""
+def _covariance_blocks(J: np.ndarray, p: int) -> np.ndarray:
+    """The first p 6 x 6 diagonal blocks of inv(J^T J); Cholesky, pseudo-inverse fallback.
+
+    J: (m, n >= 6p) -> (p, 6, 6).
+    """
     H = J.T @ J
     try:
-        return np.diag(cho_solve(cho_factor(H), np.eye(H.shape[0])))
+        C = cho_solve(cho_factor(H), np.eye(H.shape[0]))
     except LinAlgError:
-        return np.diag(np.linalg.pinv(H))
+        C = np.linalg.pinv(H)
+    blk = 6 * np.arange(p)[:, None] + np.arange(6)
+    out: np.ndarray = C[blk[:, :, None], blk[:, None, :]]
+    return out
 
 
 def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
@@ -268,6 +361,8 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
         return SolveResult(np.zeros((0, 3, 3)), z3, z, z, 0.0, 0, True)
     prob = _Problem(graph)
     x0 = np.concatenate([np.zeros((p, 3)), graph.prior_t], axis=1).ravel()
+    if prob.ego:
+        x0 = np.concatenate([x0, np.zeros(6)])
     robust = np.isfinite(config.huber_delta) and config.huber_delta > 0
     if robust and config.method not in _ROBUST_METHODS:
         raise ValueError(f"method {config.method!r} cannot use a robust loss; use trf or dogbox")
@@ -282,7 +377,8 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
         max_nfev=config.max_nfev,
     )
     phi, t = prob._unpack(res.x)
-    var = _covariance_diag(res.jac).reshape(p, 6)
+    cov = _covariance_blocks(res.jac, p)
+    var = np.diagonal(cov, axis1=1, axis2=2)
     return SolveResult(
         R=graph.prior_R @ so3_exp(phi),
         t=t.copy(),
@@ -291,4 +387,5 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
         cost=float(res.cost),
         nfev=int(res.nfev),
         success=bool(res.success),
+        cov=cov,
     )

@@ -91,7 +91,8 @@ def formation_poses_w(scenario: Scenario, times_s: np.ndarray) -> np.ndarray:
     tilt = np.deg2rad(TILT_DEG)
     roll = tilt * np.sin(2.0 * np.pi * TILT_HZ[0] * t + phase_k)
     pitch = tilt * np.cos(2.0 * np.pi * TILT_HZ[1] * t + 2.0 * phase_k)
-    R = rotation_ypr(heading[:, None] + wobble, pitch, roll)
+    base = heading[:, None] if form.facing == "path" else angle + np.pi  # centre: look inward
+    R = rotation_ypr(base + wobble, pitch, roll)
     return make_pose(R, pos)
 
 

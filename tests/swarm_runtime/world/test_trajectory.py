@@ -54,7 +54,7 @@ def test_altitude_stays_within_the_spread() -> None:
 
 
 def test_yaw_is_heading_plus_bounded_wobble() -> None:
-    sc = _scenario(yaw_wobble_deg=30.0, yaw_wobble_hz=0.2)
+    sc = _scenario(yaw_wobble_deg=30.0, yaw_wobble_hz=0.2, facing="path")
     times = frame_times_s(sc)
     R = formation_poses_w(sc, times)[..., :3, :3]
     yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
@@ -66,7 +66,10 @@ def test_yaw_is_heading_plus_bounded_wobble() -> None:
 
 def test_no_wobble_on_a_straight_path_faces_plus_x() -> None:
     sc = Scenario.model_validate(
-        {"formation": {"yaw_wobble_deg": 0.0}, "trajectory": {"lateral_amplitude_m": 0.0}}
+        {
+            "formation": {"yaw_wobble_deg": 0.0, "facing": "path"},
+            "trajectory": {"lateral_amplitude_m": 0.0},
+        }
     )
     R = formation_poses_w(sc, frame_times_s(sc))[..., :3, :3]
     np.testing.assert_allclose(np.arctan2(R[..., 1, 0], R[..., 0, 0]), 0.0, atol=1e-12)
@@ -89,3 +92,14 @@ def test_single_drone_and_determinism() -> None:
 def test_frame_times_are_k_dt() -> None:
     sc = Scenario.model_validate({"duration_s": 2.0, "rate_hz": 5.0})
     np.testing.assert_array_equal(frame_times_s(sc), np.arange(10) * 0.2)
+
+
+def test_facing_centre_points_every_camera_at_the_formation_centre() -> None:
+    sc = _scenario(yaw_wobble_deg=0.0, facing="centre")
+    times = frame_times_s(sc)[:20]
+    poses = formation_poses_w(sc, times)
+    centre, _ = centre_path_w(sc, times)
+    to_centre = centre[:, None, :2] - poses[..., :2, 3]
+    forward = poses[..., :2, 0]
+    cos = np.sum(to_centre * forward, axis=-1) / np.linalg.norm(to_centre, axis=-1)
+    assert np.all(cos > np.cos(np.deg2rad(3.0)))  # within the 2-degree tilt
