@@ -1,4 +1,6 @@
 # los-5: the clean baseline, nothing in the way.
+# Formation: drones on a circle, each facing the circle's centre (a 180-degree camera sees
+# its teammates), flying along the path; see docs/scenarios.md.
 # Tests: matching and PGO with full line of sight: only the camera's FOV, the LED cone,
 # misses and fakes decide what is seen; UWB ranges have no NLOS bias.
 # Expect: the best accuracy of the shipped scenarios; zero blocked pairs; use it as the
@@ -13,6 +15,8 @@ world:
     count: 0
   obstacles: []
 formation:
+  facing: centre        # cameras look at the formation centre, where the teammates are
+  yaw_wobble_deg: 20    # plus a slow per-drone yaw wobble, so views change
   drones: 5
   radius_m: 4.0
 trajectory:

@@ -1,9 +1,11 @@
 # nlos-5: heavy occlusion with few drones.
+# Formation: drones on a circle, each facing the circle's centre (a 180-degree camera sees
+# its teammates), flying along the path; see docs/scenarios.md.
 # Tests: the matcher and the PGO when vision is often blocked (non-line-of-sight), and the
 # UWB NLOS bias (ranges through a trunk read long by nlos_bias_m * (1 + 0.5|N(0,1)|)).
 # Five drones fly a slowly spinning 5 m ring through a dense strip of forest (60 x 20 m)
 # plus four thick explicit trunks placed inside the ring, clear of every drone path.
-# Expect: roughly half of the pairs that would be seen without trees are blocked; fewer
+# Expect: about 40% of the pairs that would be seen without trees are blocked; fewer
 # real detections than in los-5, fakes in about half of the drone-frames; the estimate
 # degrades but should stay bounded thanks to UWB and odometry.
 name: nlos-5
@@ -23,6 +25,8 @@ world:
     - {x_m: 1.0, y_m: -2.75, radius_m: 0.6}
     - {x_m: 4.75, y_m: -2.75, radius_m: 0.6}
 formation:
+  facing: centre        # cameras look at the formation centre, where the teammates are
+  yaw_wobble_deg: 20    # plus a slow per-drone yaw wobble, so views change
   drones: 5
   radius_m: 5.0
   spin_rad_s: 0.02
