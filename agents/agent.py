@@ -22,7 +22,7 @@ from types import FrameType
 from agents.core import AgentCore
 from swarm_runtime import keys
 from swarm_runtime.errors import MessageError
-from swarm_runtime.faults import LinkLoss
+from swarm_runtime.faults import LossModel
 from swarm_runtime.messages import (
     ControlMsg,
     PosesMsg,
@@ -62,7 +62,7 @@ class Agent:
         self.bus = bus
         self.run = run_id
         self.core = AgentCore(scenario, drone)
-        self.loss = LinkLoss(scenario.seed, scenario.faults.packet_loss)
+        self.loss = LossModel(scenario)
         self.stats = AgentStats()
         self.alive = {j for j in range(scenario.n_drones) if j != drone}
         self._alive_lock = threading.Lock()
@@ -212,6 +212,8 @@ class Agent:
             comm=self.bus.meter.take(),
             rejected=self.stats.rejected,
             missing=self.core.neighbours.stale_count(frame, self.sc.estimator.stale_after_frames),
+            dropped=self.stats.dropped_injected,
+            late=self.stats.late,
         )
         self.bus.put(keys.telemetry(self.run, self.drone), encode(tel), "telemetry", metered=False)
         for k in [k for k in self._arrived if k[1] < frame]:

@@ -99,7 +99,9 @@ class TelemetryMsg:
     latency_ms: float
     comm: dict[str, list[int]] = field(default_factory=dict)  # topic -> [txB, txN, rxB, rxN]
     rejected: int = 0
-    missing: int = 0  # neighbour messages that had not arrived in time this frame
+    missing: int = 0  # neighbours whose odometry is stale (not heard for a while)
+    dropped: int = 0  # cumulative messages dropped by injected faults on receipt
+    late: int = 0  # cumulative neighbour messages that arrived after their frame
 
 
 @dataclass(frozen=True)
@@ -181,6 +183,8 @@ def encode(msg: Message) -> bytes:
                 msg.comm,
                 msg.rejected,
                 msg.missing,
+                msg.dropped,
+                msg.late,
             ]
         )
     if isinstance(msg, ControlMsg):
@@ -313,7 +317,7 @@ def _decode_poses(f: list[Any]) -> PosesMsg:
 
 
 def _decode_telemetry(f: list[Any]) -> TelemetryMsg:
-    _expect(f, 11, "telemetry")
+    _expect(f, 13, "telemetry")
     if not isinstance(f[4], bytes) or len(f[4]) % 24 or len(f[4]) > MAX_DRONES * 24:
         raise MessageError("t_est must be N x 3 float64")
     n = len(f[4]) // 24
@@ -339,6 +343,8 @@ def _decode_telemetry(f: list[Any]) -> TelemetryMsg:
         comm=comm,
         rejected=_int(f[9], "rejected", 0, 2**62),
         missing=_int(f[10], "missing", 0, 2**62),
+        dropped=_int(f[11], "dropped", 0, 2**62),
+        late=_int(f[12], "late", 0, 2**62),
     )
 
 

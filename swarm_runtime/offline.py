@@ -15,7 +15,7 @@ from pathlib import Path
 
 from agents.core import AgentCore
 from swarm_runtime import keys
-from swarm_runtime.faults import LinkLoss
+from swarm_runtime.faults import LossModel
 from swarm_runtime.feed import sensor_messages, truth_message
 from swarm_runtime.messages import PosesMsg, PvoMsg, SensorsMsg, TelemetryMsg, decode, encode
 from swarm_runtime.metering import Meter
@@ -43,7 +43,8 @@ def run_offline(
     rec = Recorder(run_dir, scenario, pgo, network="offline")
     cores = [AgentCore(scenario, i, pgo) for i in range(n)]
     meters = [Meter() for _ in range(n)]
-    loss = LinkLoss(scenario.seed, scenario.faults.packet_loss)
+    dropped = [0] * n
+    loss = LossModel(scenario)
     t0 = time.perf_counter()
     for wf in World(scenario).frames():
         rec.on_truth(truth_message(wf))
@@ -56,13 +57,13 @@ def run_offline(
             start = time.perf_counter()
             pvos.append(_publish(cores[i].on_sensors(decoded), meters[i], run_id, keys.TOPIC_PVO))
             latency[i] += time.perf_counter() - start
-        _deliver_all(cores, pvos, loss, meters, run_id, keys.TOPIC_PVO)
+        _deliver_all(cores, pvos, loss, meters, run_id, keys.TOPIC_PVO, dropped)
         poses: list[tuple[bytes, PvoMsg | PosesMsg]] = []
         for i, core in enumerate(cores):
             start = time.perf_counter()
             poses.append(_publish(core.front_end(), meters[i], run_id, keys.TOPIC_POSES))
             latency[i] += time.perf_counter() - start
-        _deliver_all(cores, poses, loss, meters, run_id, keys.TOPIC_POSES)
+        _deliver_all(cores, poses, loss, meters, run_id, keys.TOPIC_POSES, dropped)
         for i, core in enumerate(cores):
             start = time.perf_counter()
             est = core.estimate().estimate
@@ -76,7 +77,10 @@ def run_offline(
                 latency_ms=latency[i] * 1e3,
                 comm=meters[i].take(),
                 rejected=0,
-                missing=0,
+                missing=core.neighbours.stale_count(
+                    wf.frame, scenario.estimator.stale_after_frames
+                ),
+                dropped=dropped[i],
             )
             rec.on_telemetry(tel)
         if on_frame is not None:
@@ -97,15 +101,19 @@ def _publish(
 def _deliver_all(
     cores: list[AgentCore],
     batch: list[tuple[bytes, PvoMsg | PosesMsg]],
-    loss: LinkLoss,
+    loss: LossModel,
     meters: list[Meter],
     run_id: str,
     topic: str,
+    dropped: list[int],
 ) -> None:
     """Hand every agent its neighbours' messages of one topic, minus injected losses."""
     for i, core in enumerate(cores):
         for payload, msg in batch:
-            if msg.drone == i or loss.dropped(msg.drone, i, topic, msg.frame):
+            if msg.drone == i:
+                continue
+            if loss.dropped(msg.drone, i, topic, msg.frame):
+                dropped[i] += 1
                 continue
             meters[i].rx(topic, keys.swarm(run_id, msg.drone, topic), len(payload))
             if isinstance(msg, PvoMsg):

@@ -40,7 +40,7 @@ ESTIMATE_COLUMNS = [
     "visible",
 ]
 COMM_COLUMNS = ["second", "agent", "topic", "tx_bytes", "tx_msgs", "rx_bytes", "rx_msgs"]
-FRAME_COLUMNS = ["frame", "agent", "latency_ms", "rejected", "stale"]
+FRAME_COLUMNS = ["frame", "agent", "latency_ms", "rejected", "stale", "dropped", "late"]
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
@@ -152,7 +152,17 @@ class Recorder:
             )
         self._sq_err += sq
         self._n_err += n - 1
-        self._frames.writerow([tel.frame, i, f"{tel.latency_ms:.3f}", tel.rejected, tel.missing])
+        self._frames.writerow(
+            [
+                tel.frame,
+                i,
+                f"{tel.latency_ms:.3f}",
+                tel.rejected,
+                tel.missing,
+                tel.dropped,
+                tel.late,
+            ]
+        )
         second = int(tel.frame // self.scenario.rate_hz)
         for topic, counts in tel.comm.items():
             acc = self._comm_acc[(second, i, topic)]

@@ -43,6 +43,7 @@ ESTIMATE_COLUMNS = (
 )  # fmt: skip
 COMM_COLUMNS = ("second", "agent", "tx_bytes", "tx_msgs", "rx_bytes", "rx_msgs")
 FRAME_COLUMNS = ("frame", "agent", "latency_ms", "rejected", "stale")
+RELIABILITY_COLUMNS = ("dropped", "late")  # newer recorders; optional
 _RATE_KEYS = ("tx_bytes", "rx_bytes", "tx_msgs", "rx_msgs")
 
 Table = dict[str, np.ndarray]
@@ -61,6 +62,7 @@ class RunInfo(BaseModel):
     mode: str
     rate_hz: float = Field(gt=0.0)  # [Hz]
     frames: int | None = None  # planned
+    restarts: dict[str, int] = Field(default_factory=dict)  # agent id -> restarts
     wall_s: float | None = None  # [s] wall-clock duration, null if unknown
     finished: bool = False
     overhead_model: dict[str, Any] | None = None
@@ -206,8 +208,18 @@ def load_run(run_dir: Path) -> RunData:
         info=info,
         estimates=estimates,
         comm=_optional_table(run_dir / "comm.csv", COMM_COLUMNS, ("topic",)),
-        frames=_optional_table(run_dir / "frames.csv", FRAME_COLUMNS),
+        frames=_frames_table(run_dir / "frames.csv"),
     )
+
+
+def _frames_table(path: Path) -> Table | None:
+    """frames.csv, with the reliability columns when the recorder wrote them."""
+    if path.is_file():
+        try:
+            return read_table(path, FRAME_COLUMNS + RELIABILITY_COLUMNS)
+        except ReportError:
+            pass
+    return _optional_table(path, FRAME_COLUMNS)
 
 
 # --------------------------------------------------------------------------- metrics
@@ -304,6 +316,31 @@ def _frame_metrics(frames: Table | None) -> dict[str, Any]:
     }
 
 
+def _reliability(info: RunInfo, comm: Table | None, frames: Table | None) -> dict[str, Any]:
+    """Per agent: swarm messages sent / delivered, dropped by injected faults, rejected as
+    malformed, arrived late, restarts and frames with stale neighbours."""
+    out: dict[str, Any] = {}
+    for a in range(info.drones):
+        row: dict[str, Any] = {"restarts": int(info.restarts.get(str(a), 0))}
+        if comm is not None:
+            sel = (comm["agent"].astype(np.int64) == a) & np.isin(comm["topic"], SWARM_TOPICS)
+            row["sent"] = int(comm["tx_msgs"][sel].sum())
+            row["delivered"] = int(comm["rx_msgs"][sel].sum())
+        if frames is not None:
+            mine = frames["agent"].astype(np.int64) == a
+            for key, col in (
+                ("rejected", "rejected"),
+                ("dropped_injected", "dropped"),
+                ("late", "late"),
+            ):
+                if col in frames:
+                    row[key] = int(frames[col][mine].max()) if mine.any() else 0
+            row["stale_frames"] = int(np.count_nonzero(frames["stale"][mine] > 0))
+            row["frames"] = int(np.count_nonzero(mine))
+        out[str(a)] = row
+    return {"per_agent": out}
+
+
 def compute_metrics(data: RunData) -> dict[str, Any]:
     """The metrics.json document of a loaded run (nan where undefined)."""
     info, est = data.info, data.estimates
@@ -324,6 +361,7 @@ def compute_metrics(data: RunData) -> dict[str, Any]:
         "match": _match_metrics(info, est),
         "comm": _comm_metrics(info, data.comm, covered_s),
         **_frame_metrics(data.frames),
+        "reliability": _reliability(info, data.comm, data.frames),
         "wall_s": wall,
         "realtime_factor": covered_s / wall if wall is not None and wall > 0 else None,
     }

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from swarm_runtime.errors import ScenarioError
 
@@ -204,12 +204,78 @@ class NetworkConfig(_Model):
     start_timeout_s: PositiveFloat = 60.0
 
 
+class LinkLossOverride(_Model):
+    """Loss probability of one directed link ``src -> dst`` (optionally one topic)."""
+
+    src: Annotated[int, Field(ge=0, le=63)]
+    dst: Annotated[int, Field(ge=0, le=63)]
+    packet_loss: Probability
+    topic: Literal["pvo", "poses"] | None = None
+
+
+class BurstLoss(_Model):
+    """Gilbert-Elliott bursty loss per directed link: a good and a bad state, each with
+    its own loss rate, and per-message transition probabilities between them."""
+
+    p_good_to_bad: Probability = 0.05
+    p_bad_to_good: Probability = 0.3
+    loss_good: Probability = 0.0
+    loss_bad: Probability = 0.8
+
+
+class TimeWindow(_Model):
+    """A closed interval of simulated time [s]."""
+
+    start_s: NonNegFloat
+    end_s: NonNegFloat
+
+    @model_validator(mode="after")
+    def _ordered(self) -> TimeWindow:
+        if self.end_s < self.start_s:
+            raise ValueError("end_s must be >= start_s")
+        return self
+
+
+class Partition(TimeWindow):
+    """During the window, drones in different groups cannot hear each other."""
+
+    groups: tuple[tuple[Annotated[int, Field(ge=0, le=63)], ...], ...]
+
+
+class CameraBlackout(TimeWindow):
+    """During the window the listed drones' cameras see nothing (an occlusion burst)."""
+
+    drones: tuple[Annotated[int, Field(ge=0, le=63)], ...]
+
+
+class FakeBurst(TimeWindow):
+    """During the window every empty camera slot holds a fake with this probability."""
+
+    fake_prob: Probability
+
+
+class UwbFault(TimeWindow):
+    """During the window UWB ranges drop out and/or carry this NLOS bias."""
+
+    dropout: Probability = 0.0
+    nlos_bias_m: NonNegFloat = 0.0
+
+
 class FaultsConfig(_Model):
     """Injected faults, all drawn from the scenario seed (reproducible)."""
 
     packet_loss: Probability = Field(
         default=0.0, description="probability that a message on a directed agent link is lost"
     )
+    topic_loss: dict[Literal["pvo", "poses"], Probability] = Field(
+        default_factory=dict, description="per-topic loss probability (replaces packet_loss)"
+    )
+    link_loss: tuple[LinkLossOverride, ...] = ()
+    burst: BurstLoss | None = None
+    partitions: tuple[Partition, ...] = ()
+    camera_blackouts: tuple[CameraBlackout, ...] = ()
+    fake_bursts: tuple[FakeBurst, ...] = ()
+    uwb_faults: tuple[UwbFault, ...] = ()
 
 
 class Scenario(_Model):

@@ -13,13 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_runtime.scenario import Scenario
+from swarm_runtime.scenario import Scenario, UwbFault
 from swarm_runtime.world.forest import make_obstacles
 from swarm_runtime.world.sensors import detections, pvo_increments, uwb_ranges
 from swarm_runtime.world.trajectory import formation_poses_w, frame_times_s
 from swarm_runtime.world.visibility import blocked_matrix, visible_matrix
 
-STREAMS = ("forest", "pvo", "uwb", "camera")  # order of the spawned seed sequences
+STREAMS = ("forest", "pvo", "uwb", "camera", "faults")  # order of the spawned seed sequences
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,6 +102,8 @@ class World:
         times = frame_times_s(sc)
         all_poses = formation_poses_w(sc, times)
         rng_pvo, rng_uwb, rng_cam = self._rng("pvo"), self._rng("uwb"), self._rng("camera")
+        rng_faults = self._rng("faults")
+        faults = sc.faults
         for k, t in enumerate(times):
             poses = all_poses[k]
             blocked = blocked_matrix(poses[:, :3, 3], self._obstacles)
@@ -109,8 +111,33 @@ class World:
             prev = all_poses[k - 1] if k > 0 else None
             dT = pvo_increments(prev, poses, sens.pvo, rng_pvo)
             ranges = uwb_ranges(poses[:, :3, 3], blocked, sens.uwb, rng_uwb)
-            dets = detections(poses, visible, sens.camera, rng_cam)
+            camera = sens.camera
+            for fb in faults.fake_bursts:
+                if fb.start_s <= t <= fb.end_s:
+                    camera = camera.model_copy(update={"fake_prob": fb.fake_prob})
+            dets = detections(poses, visible, camera, rng_cam)
+            ranges = _uwb_faults(ranges, float(t), faults.uwb_faults, rng_faults)
+            for cb in faults.camera_blackouts:
+                if cb.start_s <= t <= cb.end_s:
+                    for d in cb.drones:
+                        if d < len(dets):
+                            dets[d] = (np.zeros((0, 3)), np.zeros(0, dtype=np.int64))
             sensors = tuple(
                 DroneSensors(i, dT[i], ranges[i], b, lab) for i, (b, lab) in enumerate(dets)
             )
             yield WorldFrame(k, float(t), poses, visible, sensors, blocked)
+
+
+def _uwb_faults(
+    ranges: np.ndarray, time_s: float, windows: tuple[UwbFault, ...], rng: np.random.Generator
+) -> np.ndarray:
+    """Apply the UWB fault windows in force: extra dropout and a positive bias [m].
+
+    ranges: (N, N) [m], nan = none. The dropout draw has a fixed shape every frame.
+    """
+    u = rng.random(ranges.shape)
+    out = ranges.copy()
+    for w in windows:
+        if w.start_s <= time_s <= w.end_s:
+            out = np.where(u < w.dropout, np.nan, out + w.nlos_bias_m)
+    return out
