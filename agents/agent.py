@@ -33,6 +33,7 @@ from swarm_runtime.messages import (
     encode,
 )
 from swarm_runtime.scenario import Scenario
+from swarm_runtime.supervision import ParentWatch
 from swarm_runtime.transport import Bus, Inbound, SessionConfig, open_session
 
 log = logging.getLogger(__name__)
@@ -92,7 +93,11 @@ class Agent:
 
     # -- main loop --------------------------------------------------------------------
     def run_forever(self) -> None:
+        parent = ParentWatch()
         while not self.stop.is_set():
+            if parent.gone():
+                log.warning("agent %d: the launcher is gone; exiting", self.drone)
+                return
             wait = self._deadline - time.monotonic() if self._phase != "idle" else 0.5
             item = self.bus.get(min(max(wait, 0.0), 0.5))
             if item is not None:

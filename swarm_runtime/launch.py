@@ -28,6 +28,7 @@ from swarm_runtime.errors import LaunchError, MessageError
 from swarm_runtime.messages import TelemetryMsg, TruthMsg, decode
 from swarm_runtime.recorder import Recorder
 from swarm_runtime.scenario import Scenario
+from swarm_runtime.supervision import PARENT_ENV
 from swarm_runtime.transport import Bus, SessionConfig, free_tcp_port, open_session
 
 log = logging.getLogger(__name__)
@@ -68,6 +69,7 @@ def _spawn(name: str, argv: list[str], log_dir: Path) -> Child:
     env = dict(os.environ)
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         env.setdefault(var, "1")  # one BLAS thread per agent process (see cli.py)
+    env[PARENT_ENV] = str(os.getpid())
     proc = subprocess.Popen(
         argv,
         stdout=f,

@@ -304,6 +304,17 @@ class Scenario(_Model):
             raise ValueError("matcher must be 'none', 'simple@T' with 0 < T < 1, or 'learned'")
         return v
 
+    @model_validator(mode="after")
+    def _fault_ids_in_range(self) -> Scenario:
+        n, f = self.formation.drones, self.faults
+        ids = [i for o in f.link_loss for i in (o.src, o.dst)]
+        ids += [d for c in f.camera_blackouts for d in c.drones]
+        ids += [d for p in f.partitions for g in p.groups for d in g]
+        bad = sorted({i for i in ids if i >= n})
+        if bad:
+            raise ValueError(f"faults name drones {bad}, but the formation has drones 0..{n - 1}")
+        return self
+
     @property
     def n_drones(self) -> int:
         return self.formation.drones
@@ -318,7 +329,8 @@ class Scenario(_Model):
 
 
 def _format_validation(path: str, err: ValidationError) -> str:
-    lines = [f"{path}: invalid scenario ({err.error_count()} problem(s))"]
+    """One line for one problem; a summary line and one line per problem otherwise."""
+    items = []
     for e in err.errors():
         loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
         msg = e["msg"]
@@ -326,8 +338,11 @@ def _format_validation(path: str, err: ValidationError) -> str:
             msg = "unknown key (check the spelling; see docs/scenarios.md for the schema)"
         got = e.get("input")
         got_s = "" if e["type"] == "missing" or isinstance(got, dict) else f" (got {got!r})"
-        lines.append(f"  - {loc}: {msg}{got_s}")
-    return "\n".join(lines)
+        items.append(f"{loc}: {msg}{got_s}")
+    if len(items) == 1:
+        return f"{path}: invalid scenario: {items[0]}"
+    lines = [f"{path}: invalid scenario ({len(items)} problems)"]
+    return "\n".join(lines + [f"  - {item}" for item in items])
 
 
 def parse_scalar(text: str) -> Any:
@@ -377,7 +392,8 @@ def read_scenario_yaml(path: str | Path) -> dict[str, Any]:
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError(f"{p}: not valid YAML{where}: {err}") from None
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise ScenarioError(f"{p}: not valid YAML{where}: {problem}") from None
     except UnicodeDecodeError:
         raise ScenarioError(f"{p}: not a UTF-8 text file") from None
     if not isinstance(data, dict):

@@ -19,6 +19,7 @@ from swarm_runtime.errors import LaunchError, MessageError
 from swarm_runtime.feed import sensor_messages, truth_message
 from swarm_runtime.messages import ControlMsg, TelemetryMsg, decode, encode
 from swarm_runtime.scenario import Scenario
+from swarm_runtime.supervision import ParentWatch
 from swarm_runtime.transport import Bus, SessionConfig, open_session
 from swarm_runtime.world import World
 
@@ -81,7 +82,11 @@ def run_world(scenario: Scenario, session: SessionConfig, run_id: str) -> WorldS
             time.sleep(START_SETTLE_S)
             done: dict[int, set[int]] = {}
             t0 = time.monotonic()
+            parent = ParentWatch()
             for wf in World(sc).frames():
+                if parent.gone():
+                    log.warning("world: the launcher is gone; stopping")
+                    break
                 bus.put(keys.truth(run_id), encode(truth_message(wf)), "truth", metered=False)
                 for msg in sensor_messages(wf):
                     bus.put(keys.sensors(run_id, msg.drone), encode(msg), keys.TOPIC_SENSORS)

@@ -185,15 +185,15 @@ def test_validation_errors_name_file_and_field(
 ) -> None:
     msg, p = _error(tmp_path, text)
     assert msg.startswith(f"{p}: invalid scenario")
-    assert f"  - {field}: " in msg
+    assert f"{field}: " in msg
     assert hint in msg
 
 
 def test_all_problems_are_reported(tmp_path: Path) -> None:
     msg, _ = _error(tmp_path, "seed: -1\nrate_hz: 0\nbogus: 1\n")
-    assert "(3 problem(s))" in msg
+    assert "(3 problems)" in msg
     for field in ("seed", "rate_hz", "bogus"):
-        assert f"  - {field}: " in msg
+        assert f"{field}: " in msg
 
 
 def test_huber_delta_may_be_infinite_to_disable_the_robust_loss() -> None:
@@ -230,7 +230,7 @@ def test_good_matcher_strings(matcher: str) -> None:
 )
 def test_bad_matcher_string(tmp_path: Path, matcher: str) -> None:
     msg, p = _error(tmp_path, yaml.safe_dump({"matcher": matcher}))
-    assert str(p) in msg and "  - matcher: " in msg
+    assert str(p) in msg and "matcher: " in msg
     assert "'simple@T' with 0 < T < 1" in msg
 
 

@@ -1,0 +1,1 @@
+matcher: simple@1.5

@@ -1,0 +1,3 @@
+faults:
+  topic_loss:
+    sensors: 0.5

@@ -1,0 +1,3 @@
+sensors:
+  camera:
+    fov_deg: 400

@@ -1,0 +1,2 @@
+formation:
+  radius_m: .inf

@@ -1,0 +1,3 @@
+sensors:
+  camera:
+    miss_prob: -0.1

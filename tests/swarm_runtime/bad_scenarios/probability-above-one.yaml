@@ -1,0 +1,2 @@
+faults:
+  packet_loss: 1.5

@@ -1,0 +1,3 @@
+sensors:
+  camera:
+    fov: 120

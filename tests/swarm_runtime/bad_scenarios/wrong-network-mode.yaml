@@ -1,0 +1,2 @@
+network:
+  mode: mesh

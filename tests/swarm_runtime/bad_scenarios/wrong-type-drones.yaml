@@ -1,0 +1,2 @@
+formation:
+  drones: [5]
