@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -63,10 +64,8 @@ def _wait_gone(run_dir: Path, timeout_s: float) -> list[int]:
 
 def _kill_leftovers(pids: list[int]) -> None:
     for pid in pids:  # only the processes this test's run started
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
