@@ -33,6 +33,11 @@ def add_agent_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("client", "peer"), default="client")
     p.add_argument("--run-id", required=True, help="key namespace of the run")
     p.add_argument("--log-level", default="WARNING")
+    p.add_argument(
+        "--rejoin",
+        action="store_true",
+        help="start mid-run: initialize from a neighbour's shared state (restart, late join)",
+    )
 
 
 def agent_main(args: argparse.Namespace) -> int:
@@ -47,7 +52,7 @@ def agent_main(args: argparse.Namespace) -> int:
         return 2
     session = SessionConfig(mode=args.mode, listen=tuple(args.listen), connect=tuple(args.connect))
     try:
-        run_agent(scenario, args.id, session, args.run_id)
+        run_agent(scenario, args.id, session, args.run_id, rejoin=args.rejoin)
     except LaunchError as err:
         print(f"error: {err}", file=sys.stderr)
         return 3

@@ -28,6 +28,7 @@ from swarm_runtime.messages import (
     PosesMsg,
     PvoMsg,
     SensorsMsg,
+    StateMsg,
     TelemetryMsg,
     decode,
     encode,
@@ -40,6 +41,8 @@ log = logging.getLogger(__name__)
 
 REALTIME_PVO_WAIT = 0.3  # fraction of the frame period waited for neighbours' PVO
 REALTIME_POSES_WAIT = 0.6  # fraction of the frame period waited for their poses
+STATE_PERIOD_FRAMES = 10  # full-state broadcast period (and on a neighbour's (re)join)
+REJOIN_WAIT_S = 3.0  # [s] a rejoining agent waits this long for a neighbour's state
 
 
 @dataclass
@@ -57,7 +60,9 @@ class AgentStats:
 class Agent:
     """One drone's agent bound to a :class:`Bus`."""
 
-    def __init__(self, scenario: Scenario, drone: int, bus: Bus, run_id: str) -> None:
+    def __init__(
+        self, scenario: Scenario, drone: int, bus: Bus, run_id: str, rejoin: bool = False
+    ) -> None:
         self.sc = scenario
         self.drone = drone
         self.bus = bus
@@ -73,6 +78,9 @@ class Agent:
         self._phase = "idle"  # idle -> pvo -> poses -> idle
         self._deadline = 0.0
         self._t_start = 0.0
+        self.initialized = not rejoin
+        self.states: dict[int, StateMsg] = {}
+        self._send_state = False
 
     # -- wiring -----------------------------------------------------------------------
     def declare(self) -> None:
@@ -80,6 +88,7 @@ class Agent:
         b.subscribe(keys.sensors(r, self.drone), keys.TOPIC_SENSORS)
         b.subscribe(keys.swarm_all(r, keys.TOPIC_PVO), keys.TOPIC_PVO)
         b.subscribe(keys.swarm_all(r, keys.TOPIC_POSES), keys.TOPIC_POSES)
+        b.subscribe(keys.swarm_all(r, keys.TOPIC_STATE), keys.TOPIC_STATE)
         b.subscribe(keys.control(r), "control")
         b.watch_liveliness(keys.alive_all(r), self._on_liveliness)
         b.declare_token(keys.alive(r, self.drone))
@@ -90,6 +99,8 @@ class Agent:
             return
         with self._alive_lock:
             (self.alive.add if alive else self.alive.discard)(j)
+        if alive and self.stats.frames > 0:
+            self._send_state = True  # a neighbour (re)joined: help it initialize
 
     # -- main loop --------------------------------------------------------------------
     def run_forever(self) -> None:
@@ -103,6 +114,8 @@ class Agent:
             if item is not None:
                 self._dispatch(item)
             self._advance()
+            if self._send_state:
+                self._publish_state()
 
     def _dispatch(self, item: Inbound) -> None:
         try:
@@ -114,6 +127,12 @@ class Agent:
             self.bus.meter.rx(item.topic, item.key, len(item.payload))
             if msg.drone == self.drone:
                 self._start_frame(msg)
+                return
+        elif item.topic == keys.TOPIC_STATE and isinstance(msg, StateMsg):
+            if keys.drone_of(item.key) == msg.drone and msg.drone < self.sc.n_drones:
+                if msg.drone != self.drone:
+                    self.bus.meter.rx(item.topic, item.key, len(item.payload))
+                    self.states[msg.drone] = msg
                 return
         elif item.topic == "control" and isinstance(msg, ControlMsg):
             self.stop.set()
@@ -157,6 +176,8 @@ class Agent:
         if self._phase != "idle":  # a new frame before this one finished (realtime)
             self._finish_phase(force=True)
         self._t_start = time.perf_counter()
+        if not self.initialized:
+            self._initialize()
         pvo = self.core.on_sensors(msg)
         self.bus.put(keys.swarm(self.run, self.drone, keys.TOPIC_PVO), encode(pvo), keys.TOPIC_PVO)
         self._phase = "pvo"
@@ -164,6 +185,44 @@ class Agent:
         future, self._future = self._future, []
         for item in future:
             self._dispatch(item)
+
+    def _initialize(self) -> None:
+        """A restarted or late agent starts from a neighbour's full state (no truth)."""
+        deadline = time.monotonic() + REJOIN_WAIT_S
+        while time.monotonic() < deadline:
+            with self._alive_lock:
+                waiting = bool(self.alive - set(self.states))
+            if waiting:  # wait for every live neighbour's state: a reproducible choice
+                item = self.bus.get(0.05)
+                if item is not None and item.topic in (keys.TOPIC_STATE, "control"):
+                    self._dispatch(item)
+                elif item is not None:
+                    self._future.append(item)
+                continue
+            for state in sorted(self.states.values(), key=self._state_quality):
+                if self.core.initialize_from(state):
+                    log.info("agent %d initialized from drone %d's state", self.drone, state.drone)
+                    self.initialized = True
+                    return
+            item = self.bus.get(0.05)
+            if item is not None and item.topic in (keys.TOPIC_STATE, "control"):
+                self._dispatch(item)
+            elif item is not None:
+                self._future.append(item)
+        log.warning(
+            "agent %d: no neighbour state arrived; starting from the take-off plan", self.drone
+        )
+        self.initialized = True
+
+    def _state_quality(self, state: StateMsg) -> tuple[int, float]:
+        """Sort key: newest first, then the neighbour most certain about this drone."""
+        mine = [v for j, v in zip(state.ids, state.var, strict=True) if int(j) == self.drone]
+        return (-state.frame, mine[0] if mine else float("inf"))
+
+    def _publish_state(self) -> None:
+        key = keys.swarm(self.run, self.drone, keys.TOPIC_STATE)
+        self.bus.put(key, encode(self.core.state()), keys.TOPIC_STATE)
+        self._send_state = False
 
     def _wait_s(self, realtime_fraction: float) -> float:
         if self.sc.mode == "lockstep":
@@ -221,11 +280,15 @@ class Agent:
             late=self.stats.late,
         )
         self.bus.put(keys.telemetry(self.run, self.drone), encode(tel), "telemetry", metered=False)
+        if frame % STATE_PERIOD_FRAMES == 0 or self._send_state:
+            self._publish_state()
         for k in [k for k in self._arrived if k[1] < frame]:
             del self._arrived[k]
 
 
-def run_agent(scenario: Scenario, drone: int, session: SessionConfig, run_id: str) -> AgentStats:
+def run_agent(
+    scenario: Scenario, drone: int, session: SessionConfig, run_id: str, rejoin: bool = False
+) -> AgentStats:
     """Join the network, run until the world says ``end`` (or SIGTERM/SIGINT), clean up."""
     if not 0 <= drone < scenario.n_drones:
         raise ValueError(f"drone id {drone} outside [0, {scenario.n_drones}) of the scenario")
@@ -238,7 +301,7 @@ def run_agent(scenario: Scenario, drone: int, session: SessionConfig, run_id: st
         signal.signal(sig, on_signal)
     with open_session(session) as zs:
         bus = Bus(zs)
-        agent = Agent(scenario, drone, bus, run_id)
+        agent = Agent(scenario, drone, bus, run_id, rejoin=rejoin)
         agent.stop = stop_requested
         try:
             agent.declare()

@@ -11,16 +11,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.neighbours import NeighbourTable, pvo_to_pose
-from estimator.geometry import so3_exp
+from estimator.geometry import pose_from_rotvec, rotvec_of, so3_exp
 from estimator.local import EstimatorConfig, FrameEstimate, FrameInput, LocalEstimator, Share
 from estimator.matching import Matcher, build_matcher, parse_matcher_spec
 from estimator.pgo import PgoConfig
 from estimator.propagation import ProcessNoise
-from swarm_runtime.messages import PosesMsg, PvoMsg, SensorsMsg
+from estimator.relocalize import align_rotation, rotate_view_by
+from swarm_runtime.messages import PosesMsg, PvoMsg, SensorsMsg, StateMsg
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.world.trajectory import planned_initial_poses
 
 INIT_ROT_SIGMA_RAD = float(np.deg2rad(1.0))  # [rad] take-off plan heading uncertainty
+REJOIN_ROT_SIGMA_RAD = float(np.deg2rad(10.0))  # [rad] a neighbour's stale view of us
 
 
 def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) -> EstimatorConfig:
@@ -99,10 +101,61 @@ class AgentCore:
         config = estimator_config(scenario, drone, pgo)
         self.estimator = LocalEstimator(config, make_matcher(scenario), T, var_t, var_r)
         self.sensors: SensorsMsg | None = None
+        self._realign = False
 
     @property
     def frame(self) -> int:
         return -1 if self.sensors is None else self.sensors.frame
+
+    def state(self) -> StateMsg:
+        """The current full estimate, for (re)joining neighbours."""
+        est = self.estimator.estimate()
+        o = self.estimator.others
+        return StateMsg(
+            frame=max(self.frame, 0),
+            drone=self.drone,
+            ids=o.copy(),
+            rotvec=rotvec_of(est.T_i_j[o]).astype(np.float32),
+            t=est.t_i_j[o].astype(np.float32),
+            var=est.var_t[o].astype(np.float32),
+        )
+
+    def initialize_from(self, state: StateMsg) -> bool:
+        """(Re)start from neighbour s's estimates: T_i_j = inv(T_s_i) T_s_j. False if s's
+        state has no estimate of this drone."""
+        ids = [int(j) for j in state.ids]
+        if self.drone not in ids:
+            return False
+        n, s = self.scenario.n_drones, state.drone
+        T_s = np.tile(np.eye(4), (n, 1, 1))
+        var_s = np.zeros(n)
+        for k, j in enumerate(ids):
+            if 0 <= j < n:
+                T_s[j] = pose_from_rotvec(state.rotvec[k], state.t[k])
+                var_s[j] = state.var[k]
+        T_i_s = np.linalg.inv(T_s[self.drone])
+        T = T_i_s[None] @ T_s
+        T[self.drone] = np.eye(4)
+        d = np.linalg.norm(T[:, :3, 3], axis=1)
+        var_r = np.full(n, REJOIN_ROT_SIGMA_RAD**2)
+        var_t = var_s + var_s[self.drone] + (REJOIN_ROT_SIGMA_RAD * d) ** 2 + 0.05
+        var_t[s] = var_s[self.drone] + 0.05
+        self.estimator.reset(T, var_t, var_r)
+        self._realign = True
+        return True
+
+    def _realign_view(self, bearings: np.ndarray) -> None:
+        """After a restart: remove the common heading error of the borrowed view."""
+        est = self.estimator
+        R = align_rotation(est.T[:, :3, 3], bearings)
+        n = self.scenario.n_drones
+        T = np.tile(np.eye(4), (n, 1, 1))
+        T[est.others] = est.T
+        T = rotate_view_by(T, R)
+        T[self.drone] = np.eye(4)
+        full = est.estimate()
+        est.reset(T, full.var_t, full.var_r)
+        self._realign = False
 
     def on_sensors(self, msg: SensorsMsg) -> PvoMsg:
         """Store the frame's sensors; return the PVO increment to publish at once."""
@@ -120,6 +173,8 @@ class AgentCore:
         ids = msg.range_ids
         ok = (ids >= 0) & (ids < n) & (ids != self.drone)
         ranges[ids[ok]] = msg.ranges_m[ok]
+        if self._realign and len(msg.bearings):
+            self._realign_view(msg.bearings)
         fe = self.estimator.predict(
             FrameInput(
                 dT_self=pvo_to_pose(msg.pvo),

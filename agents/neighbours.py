@@ -16,12 +16,22 @@ def pvo_to_pose(pvo: np.ndarray) -> np.ndarray:
     return pose_from_rotvec(p[:3], p[3:])
 
 
+HOLD_WINDOW = 10  # increments averaged into the motion held while a neighbour is silent
+
+
 @dataclass
 class Neighbour:
-    """What drone i knows about neighbour j from the network."""
+    """What drone i knows about neighbour j from the network.
+
+    last_dT is what propagation uses: the frame's increment when it arrived, otherwise the
+    mean of the last HOLD_WINDOW increments (one noisy increment held for seconds would
+    integrate its noise over and over).
+    """
 
     drone: int
     last_dT: np.ndarray = field(default_factory=lambda: np.eye(4))
+    held_dT: np.ndarray = field(default_factory=lambda: np.eye(4))
+    recent: list[np.ndarray] = field(default_factory=list)
     last_pvo_frame: int = -1
     share: PosesMsg | None = None
     alive: bool = True
@@ -41,9 +51,11 @@ class NeighbourTable:
 
     def on_pvo(self, msg: PvoMsg) -> None:
         nb = self.table.get(msg.drone)
-        if nb is not None and msg.frame >= nb.last_pvo_frame:
+        if nb is not None and msg.frame > nb.last_pvo_frame:
             nb.last_dT = pvo_to_pose(msg.pvo)
             nb.last_pvo_frame = msg.frame
+            nb.recent = [*nb.recent[-(HOLD_WINDOW - 1) :], np.asarray(msg.pvo, dtype=float)]
+            nb.held_dT = pvo_to_pose(np.mean(nb.recent, axis=0))
 
     def on_poses(self, msg: PosesMsg) -> None:
         nb = self.table.get(msg.drone)
@@ -56,7 +68,7 @@ class NeighbourTable:
         fresh = np.ones(self.n, dtype=bool)
         for j, nb in self.table.items():
             fresh[j] = nb.last_pvo_frame == frame
-            dT[j] = nb.last_dT
+            dT[j] = nb.last_dT if fresh[j] else nb.held_dT
         return dT, fresh
 
     def shares(self, frame: int) -> list[PosesMsg]:

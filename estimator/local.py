@@ -172,14 +172,20 @@ class LocalEstimator:
         self.config = config
         self.matcher = matcher
         self.others = np.array([j for j in range(n) if j != i], dtype=np.int64)
+        self.reset(T_i_j, var_t, var_r)
+        self._index = {int(j): k for k, j in enumerate(self.others)}
+        self._front: FrontEnd | None = None
+
+    def reset(self, T_i_j: np.ndarray, var_t: np.ndarray, var_r: np.ndarray) -> None:
+        """Restart from new poses (N, 4, 4) and variances (N,) [m^2], (N,) [rad^2]."""
+        n = self.config.n_drones
         self.T = np.asarray(T_i_j, dtype=float).reshape(n, 4, 4)[self.others].copy()
         vt = np.asarray(var_t, dtype=float).reshape(n)[self.others]
         vr = np.asarray(var_r, dtype=float).reshape(n)[self.others]
         self.cov = np.zeros((n - 1, 6, 6))
         self.cov[:, [0, 1, 2], [0, 1, 2]] = vr[:, None]
         self.cov[:, [3, 4, 5], [3, 4, 5]] = vt[:, None]
-        self._index = {int(j): k for k, j in enumerate(self.others)}
-        self._front: FrontEnd | None = None
+        self._front = None
 
     @property
     def var_t(self) -> np.ndarray:

@@ -13,8 +13,10 @@ from __future__ import annotations
 
 TOPIC_PVO = "pvo"
 TOPIC_POSES = "poses"
+TOPIC_STATE = "state"
 TOPIC_SENSORS = "sensors"
-SWARM_TOPICS = (TOPIC_PVO, TOPIC_POSES)
+SWARM_TOPICS = (TOPIC_PVO, TOPIC_POSES)  # the per-frame exchange
+LOAD_TOPICS = (TOPIC_PVO, TOPIC_POSES, TOPIC_STATE)  # everything counted as comm load
 
 
 def sensors(run: str, drone: int) -> str:

@@ -30,6 +30,7 @@ from swarm_runtime.recorder import Recorder
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.supervision import PARENT_ENV
 from swarm_runtime.transport import Bus, SessionConfig, free_tcp_port, open_session
+from swarm_runtime.world_node import membership_schedule
 
 log = logging.getLogger(__name__)
 
@@ -99,6 +100,72 @@ def stop_children(children: list[Child], grace_s: float = GRACE_S) -> None:
         c.log.close()
 
 
+class _Supervisor:
+    """Children of one run, the fault schedule (crashes, restarts, late joins) and the
+    restart-on-failure policy, driven by the simulated time the recorder has reached."""
+
+    def __init__(self, sc: Scenario, argv_common: list[str], log_dir: Path) -> None:
+        self.sc = sc
+        self.common = argv_common
+        self.log_dir = log_dir
+        self.agents: dict[int, Child] = {}
+        self.all: list[Child] = []
+        self.restarts: dict[str, int] = {}
+        self.events: list[tuple[int, str, int]] = []  # (frame, "kill" | "start", drone)
+        self.planned_kills: set[int] = set()
+        for frame, changes in membership_schedule(sc).items():
+            for drone, present in changes:
+                # one frame early: the world waits at ``frame`` for the change
+                self.events.append((frame - 1, "start" if present else "kill", drone))
+        self.events.sort()
+        self.late = {lj.drone for lj in sc.faults.late_joins}
+
+    def start_agent(self, i: int, rejoin: bool) -> None:
+        """Start (or restart) drone i's agent; ``rejoin``: initialize from neighbours."""
+        again = i in self.agents
+        n = self.restarts.get(str(i), 0) + 1 if again else 0
+        name = f"agent-{i}.r{n}" if again else f"agent-{i}"
+        if again:
+            self.restarts[str(i)] = n
+        argv = [sys.executable, "-m", "agents", "--id", str(i), *self.common]
+        if rejoin:
+            argv.append("--rejoin")
+        child = _spawn(name, argv, self.log_dir)
+        self.agents[i] = child
+        self.all.append(child)
+
+    def start(self) -> None:
+        for i in range(self.sc.n_drones):
+            if i not in self.late:
+                self.start_agent(i, rejoin=False)
+
+    def tick(self, frame: int, failures: list[str]) -> None:
+        """Apply the events due by ``frame`` and react to agents that died."""
+        while self.events and self.events[0][0] <= frame:
+            _, what, i = self.events.pop(0)
+            child = self.agents.get(i)
+            if what == "kill" and child is not None and child.proc.poll() is None:
+                log.warning(
+                    "fault: SIGKILL agent %d (pid %d) at frame %d", i, child.proc.pid, frame
+                )
+                self.planned_kills.add(child.proc.pid)
+                child.proc.kill()
+                child.proc.wait()
+            elif what == "start" and (child is None or child.proc.poll() is not None):
+                log.warning("fault: starting agent %d at frame %d", i, frame)
+                self.start_agent(i, rejoin=True)
+        for i, child in list(self.agents.items()):
+            code = child.proc.poll()
+            if code in (None, 0) or child.proc.pid in self.planned_kills:
+                continue
+            msg = f"{child.name} exited with status {code} (see logs/{child.name}.log)"
+            if msg not in failures:
+                failures.append(msg)
+                log.error(msg)
+                if self.sc.faults.restart_on_failure:
+                    self.start_agent(i, rejoin=True)
+
+
 def run_swarm(
     scenario: Scenario,
     scenario_file: Path,
@@ -118,7 +185,8 @@ def run_swarm(
     connect = sc.network.router_endpoint or endpoint
     router = SessionConfig(mode="router", listen=(endpoint,))
     rec = Recorder(run_dir, sc, pgo=sc.pgo.enabled, network=f"router {connect}")
-    children: list[Child] = []
+    common = ["--scenario", str(scenario_file), "--connect", connect, "--run-id", run_id]
+    sup = _Supervisor(sc, common, log_dir)
     failures: list[str] = []
     t0 = time.perf_counter()
     finished = False
@@ -129,17 +197,12 @@ def run_swarm(
             try:
                 bus.subscribe(keys.truth(run_id), "truth")
                 bus.subscribe(keys.telemetry_all(run_id), "telemetry")
-                common = ["--scenario", str(scenario_file), "--connect", connect]
-                common += ["--run-id", run_id]
-                py = sys.executable
-                for i in range(sc.n_drones):
-                    argv = [py, "-m", "agents", "--id", str(i), *common]
-                    children.append(_spawn(f"agent-{i}", argv, log_dir))
-                world_argv = [py, "-m", "swarm_runtime.cli", "world", str(scenario_file)]
-                world_argv += ["--connect", connect, "--run-id", run_id]
+                sup.start()
+                world_argv = [sys.executable, "-m", "swarm_runtime.cli", "world"]
+                world_argv += [str(scenario_file), "--connect", connect, "--run-id", run_id]
                 world = _spawn("world", world_argv, log_dir)
-                children.append(world)
-                finished = _supervise(bus, rec, world, children, failures, on_progress)
+                sup.all.append(world)
+                finished = _supervise(bus, rec, world, sup, failures, on_progress)
             finally:
                 bus.close()
     except (KeyboardInterrupt, _InterruptedError):
@@ -147,11 +210,12 @@ def run_swarm(
         log.warning("interrupted: stopping every child")
     finally:
         signal.signal(signal.SIGTERM, previous)
-        stop_children(children, grace_s=GRACE_S if finished else 0.5)
+        stop_children(sup.all, grace_s=GRACE_S if finished else 0.5)
         wall = time.perf_counter() - t0
         frames = sum(1 for v in rec.frames_done.values() if v >= sc.n_drones)
-        exit_codes = {c.name: c.proc.returncode for c in children}
-        rec.close(wall, finished, {"exit_codes": exit_codes, "failures": failures})
+        exit_codes = {c.name: c.proc.returncode for c in sup.all}
+        extra = {"exit_codes": exit_codes, "failures": failures, "restarts": sup.restarts}
+        rec.close(wall, finished, extra)
     return RunResult(run_dir, finished, frames, wall, tuple(failures))
 
 
@@ -163,28 +227,24 @@ def _supervise(
     bus: Bus,
     rec: Recorder,
     world: Child,
-    children: list[Child],
+    sup: _Supervisor,
     failures: list[str],
     on_progress: Callable[[Recorder, int], None] | None,
 ) -> bool:
     """Record until the world exits; True when it finished normally."""
     last_progress = 0.0
     while True:
-        item = bus.get(0.1)
+        item = bus.get(0.05)
         while item is not None:
             _record(rec, item.topic, item.payload)
             item = bus.get(0.0)
+        frame = max(rec.frames_done, default=-1)
+        sup.tick(frame, failures)
         now = time.monotonic()
         if on_progress is not None and now - last_progress > 0.2:
-            on_progress(rec, max(rec.frames_done, default=-1) + 1)
+            on_progress(rec, frame + 1)
             last_progress = now
         code = world.proc.poll()
-        for c in children:
-            if c is not world and c.proc.poll() not in (None, 0):
-                msg = f"{c.name} exited with status {c.proc.returncode} (see logs/{c.name}.log)"
-                if msg not in failures:
-                    failures.append(msg)
-                    log.error(msg)
         if code is not None:
             time.sleep(0.2)
             item = bus.get(0.2)

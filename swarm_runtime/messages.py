@@ -34,6 +34,7 @@ KIND_PVO = 3
 KIND_POSES = 4
 KIND_TELEMETRY = 5
 KIND_CONTROL = 6
+KIND_STATE = 7
 
 F32 = np.dtype("<f4")
 F64 = np.dtype("<f8")
@@ -112,7 +113,20 @@ class ControlMsg:
     frame: int = 0
 
 
-Message = SensorsMsg | TruthMsg | PvoMsg | PosesMsg | TelemetryMsg | ControlMsg
+@dataclass(frozen=True)
+class StateMsg:
+    """An agent's full relative poses, sent once a second and when a neighbour (re)joins,
+    so that a restarted or late agent can initialize without ground truth."""
+
+    frame: int
+    drone: int
+    ids: np.ndarray  # (K,) target ids
+    rotvec: np.ndarray  # (K, 3) rotation of each target in the sender's frame [rad]
+    t: np.ndarray  # (K, 3) t_i_j [m; sender body frame]
+    var: np.ndarray  # (K,) isotropic position variance [m^2]
+
+
+Message = SensorsMsg | TruthMsg | PvoMsg | PosesMsg | TelemetryMsg | ControlMsg | StateMsg
 
 
 def _arr(a: np.ndarray, dtype: np.dtype) -> bytes:
@@ -185,6 +199,19 @@ def encode(msg: Message) -> bytes:
                 msg.missing,
                 msg.dropped,
                 msg.late,
+            ]
+        )
+    if isinstance(msg, StateMsg):
+        return _pack(
+            [
+                v,
+                KIND_STATE,
+                msg.frame,
+                msg.drone,
+                [int(i) for i in msg.ids],
+                _arr(msg.rotvec, F32),
+                _arr(msg.t, F32),
+                _arr(msg.var, F32),
             ]
         )
     if isinstance(msg, ControlMsg):
@@ -348,6 +375,20 @@ def _decode_telemetry(f: list[Any]) -> TelemetryMsg:
     )
 
 
+def _decode_state(f: list[Any]) -> StateMsg:
+    _expect(f, 8, "state")
+    ids = _ids(f[4], "ids", MAX_DRONES)
+    k = len(ids)
+    return StateMsg(
+        frame=_int(f[2], "frame", 0, 2**31),
+        drone=_int(f[3], "drone", 0, MAX_DRONES - 1),
+        ids=ids,
+        rotvec=_array(f[5], F32, (k, 3), "rotvec").astype(float),
+        t=_array(f[6], F32, (k, 3), "t").astype(float),
+        var=_array(f[7], F32, (k,), "var").astype(float),
+    )
+
+
 def _decode_control(f: list[Any]) -> ControlMsg:
     _expect(f, 4, "control")
     if f[2] not in ("end",):
@@ -362,6 +403,7 @@ _DECODERS: dict[int, Callable[[list[Any]], Message]] = {
     KIND_POSES: _decode_poses,
     KIND_TELEMETRY: _decode_telemetry,
     KIND_CONTROL: _decode_control,
+    KIND_STATE: _decode_state,
 }
 
 

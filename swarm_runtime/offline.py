@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from agents.agent import STATE_PERIOD_FRAMES
 from agents.core import AgentCore
 from swarm_runtime import keys
 from swarm_runtime.faults import LossModel
@@ -83,6 +84,16 @@ def run_offline(
                 dropped=dropped[i],
             )
             rec.on_telemetry(tel)
+        if wf.frame % STATE_PERIOD_FRAMES == 0:
+            for i, core in enumerate(cores):
+                payload = encode(core.state())
+                meters[i].tx(
+                    keys.TOPIC_STATE, keys.swarm(run_id, i, keys.TOPIC_STATE), len(payload)
+                )
+                for j in range(n):
+                    if j != i and not loss.dropped(i, j, keys.TOPIC_STATE, wf.frame):
+                        key = keys.swarm(run_id, i, keys.TOPIC_STATE)
+                        meters[j].rx(keys.TOPIC_STATE, key, len(payload))
         if on_frame is not None:
             on_frame(wf.frame, rec)
     rec.close(time.perf_counter() - t0, finished=True)

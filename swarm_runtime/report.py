@@ -35,7 +35,7 @@ from swarm_runtime.errors import ReportError
 
 logger = logging.getLogger(__name__)
 
-SWARM_TOPICS = ("pvo", "poses")
+SWARM_TOPICS = ("pvo", "poses", "state")
 SIM_FEED_TOPIC = "sensors"
 ESTIMATE_COLUMNS = (
     "frame", "time_s", "observer", "target", "est_x", "est_y", "est_z",

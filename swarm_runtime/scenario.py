@@ -261,6 +261,21 @@ class UwbFault(TimeWindow):
     nlos_bias_m: NonNegFloat = 0.0
 
 
+class Crash(_Model):
+    """SIGKILL of drone ``drone``'s agent at ``at_s``; restarted after ``restart_after_s``."""
+
+    drone: Annotated[int, Field(ge=0, le=63)]
+    at_s: NonNegFloat
+    restart_after_s: NonNegFloat | None = None
+
+
+class LateJoin(_Model):
+    """Drone ``drone``'s agent starts only at ``at_s`` (the drone flies from the start)."""
+
+    drone: Annotated[int, Field(ge=0, le=63)]
+    at_s: NonNegFloat
+
+
 class FaultsConfig(_Model):
     """Injected faults, all drawn from the scenario seed (reproducible)."""
 
@@ -276,6 +291,11 @@ class FaultsConfig(_Model):
     camera_blackouts: tuple[CameraBlackout, ...] = ()
     fake_bursts: tuple[FakeBurst, ...] = ()
     uwb_faults: tuple[UwbFault, ...] = ()
+    crashes: tuple[Crash, ...] = ()
+    late_joins: tuple[LateJoin, ...] = ()
+    restart_on_failure: bool = Field(
+        default=False, description="restart an agent that dies unplanned (the run goes on)"
+    )
 
 
 class Scenario(_Model):
@@ -310,6 +330,7 @@ class Scenario(_Model):
         ids = [i for o in f.link_loss for i in (o.src, o.dst)]
         ids += [d for c in f.camera_blackouts for d in c.drones]
         ids += [d for p in f.partitions for g in p.groups for d in g]
+        ids += [c.drone for c in f.crashes] + [j.drone for j in f.late_joins]
         bad = sorted({i for i in ids if i >= n})
         if bad:
             raise ValueError(f"faults name drones {bad}, but the formation has drones 0..{n - 1}")

@@ -10,6 +10,7 @@ Realtime: it ticks on the wall clock. At the end it publishes the ``end`` contro
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -56,15 +57,44 @@ class _Liveness:
 
 
 def wait_for_agents(live: _Liveness, n: int, timeout_s: float) -> None:
+    """Wait until ``n`` agents hold liveliness tokens (late joiners are not waited for)."""
     deadline = time.monotonic() + timeout_s
     while len(live.snapshot()) < n:
         if time.monotonic() > deadline:
-            missing = sorted(set(range(n)) - live.snapshot())
+            missing = sorted(set(range(live.n)) - live.snapshot())
             raise LaunchError(
                 f"agents {missing} did not come up within {timeout_s:.0f} s "
                 "(network.start_timeout_s); check their logs"
             )
         live.changed.wait(0.1)
+        live.changed.clear()
+
+
+def membership_schedule(sc: Scenario) -> dict[int, list[tuple[int, bool]]]:
+    """Frames at which an agent must be gone (crash) or present (restart, late join).
+
+    The world waits for these changes before it publishes the frame, so lockstep runs with
+    crashes and late joins are reproducible; the launcher applies them one frame earlier.
+    """
+    out: dict[int, list[tuple[int, bool]]] = {}
+    rate = sc.rate_hz
+    for c in sc.faults.crashes:
+        out.setdefault(int(math.ceil(c.at_s * rate)), []).append((c.drone, False))
+        if c.restart_after_s is not None:
+            at = int(math.ceil((c.at_s + c.restart_after_s) * rate))
+            out.setdefault(at, []).append((c.drone, True))
+    for lj in sc.faults.late_joins:
+        out.setdefault(int(math.ceil(lj.at_s * rate)), []).append((lj.drone, True))
+    return out
+
+
+def _wait_membership(live: _Liveness, drone: int, present: bool, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while (drone in live.snapshot()) != present:
+        if time.monotonic() > deadline:
+            log.warning("agent %d did not %s in time", drone, "join" if present else "leave")
+            return
+        live.changed.wait(0.05)
         live.changed.clear()
 
 
@@ -78,12 +108,16 @@ def run_world(scenario: Scenario, session: SessionConfig, run_id: str) -> WorldS
             live = _Liveness(n)
             bus.watch_liveliness(keys.alive_all(run_id), live.on_change)
             bus.subscribe(keys.telemetry_all(run_id), "telemetry")
-            wait_for_agents(live, n, sc.network.start_timeout_s)
+            late = {j.drone for j in sc.faults.late_joins}
+            wait_for_agents(live, n - len(late), sc.network.start_timeout_s)
             time.sleep(START_SETTLE_S)
             done: dict[int, set[int]] = {}
             t0 = time.monotonic()
             parent = ParentWatch()
+            schedule = membership_schedule(sc)
             for wf in World(sc).frames():
+                for drone, present in schedule.get(wf.frame, []):
+                    _wait_membership(live, drone, present, sc.network.start_timeout_s)
                 if parent.gone():
                     log.warning("world: the launcher is gone; stopping")
                     break
