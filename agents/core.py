@@ -16,7 +16,7 @@ from estimator.local import EstimatorConfig, FrameEstimate, FrameInput, LocalEst
 from estimator.matching import Matcher, build_matcher, parse_matcher_spec
 from estimator.pgo import PgoConfig
 from estimator.propagation import ProcessNoise
-from estimator.relocalize import align_rotation, rotate_view_by
+from estimator.relocalize import align_rotation, level, rotate_view_by
 from swarm_runtime.messages import PosesMsg, PvoMsg, SensorsMsg, StateMsg
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.world.trajectory import planned_initial_poses
@@ -133,6 +133,7 @@ class AgentCore:
             if 0 <= j < n:
                 T_s[j] = pose_from_rotvec(state.rotvec[k], state.t[k])
                 var_s[j] = state.var[k]
+        T_s = level(T_s)
         T_i_s = np.linalg.inv(T_s[self.drone])
         T = T_i_s[None] @ T_s
         T[self.drone] = np.eye(4)
@@ -144,10 +145,16 @@ class AgentCore:
         self._realign = True
         return True
 
-    def _realign_view(self, bearings: np.ndarray) -> None:
-        """After a restart: remove the common heading error of the borrowed view."""
+    def _realign_view(self, bearings: np.ndarray, span_deg: float) -> None:
+        """After a restart: remove the common rotation error of the borrowed view.
+
+        (Tried also when detections matched nothing for 5 frames, e.g. after a blackout:
+        it made blackout-5 worse, 1.01 m vs 0.35 m, so it is used only on rejoin.)"""
         est = self.estimator
-        R = align_rotation(est.T[:, :3, 3], bearings)
+        R = align_rotation(est.T[:, :3, 3], bearings, span_deg=span_deg)
+        if np.allclose(R, np.eye(3)):
+            self._realign = False
+            return
         n = self.scenario.n_drones
         T = np.tile(np.eye(4), (n, 1, 1))
         T[est.others] = est.T
@@ -174,7 +181,7 @@ class AgentCore:
         ok = (ids >= 0) & (ids < n) & (ids != self.drone)
         ranges[ids[ok]] = msg.ranges_m[ok]
         if self._realign and len(msg.bearings):
-            self._realign_view(msg.bearings)
+            self._realign_view(msg.bearings, span_deg=180.0)
         fe = self.estimator.predict(
             FrameInput(
                 dT_self=pvo_to_pose(msg.pvo),

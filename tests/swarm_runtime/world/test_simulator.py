@@ -113,3 +113,28 @@ def test_shipped_scenarios_run(name: str) -> None:
         assert np.mean(fake) >= 0.40
     blocked = np.mean([f.blocked.sum() for f in frames if f.blocked is not None])
     assert (blocked == 0) == (name == "los-5")
+
+
+def test_sensor_fault_windows() -> None:
+    from swarm_runtime.scenario import scenario_from_dict
+
+    sc = scenario_from_dict(
+        {
+            "seed": 3,
+            "duration_s": 3.0,
+            "formation": {"drones": 5},
+            "faults": {
+                "camera_blackouts": [{"start_s": 1.0, "end_s": 2.0, "drones": [0, 2]}],
+                "fake_bursts": [{"start_s": 0.0, "end_s": 0.9, "fake_prob": 1.0}],
+                "uwb_faults": [{"start_s": 2.1, "end_s": 3.0, "dropout": 1.0}],
+            },
+        }
+    )
+    frames = list(World(sc).frames())
+    for wf in frames[10:21]:
+        assert len(wf.sensors[0].bearings) == 0 and len(wf.sensors[2].bearings) == 0
+    assert any(len(wf.sensors[1].bearings) for wf in frames[10:21])
+    for wf in frames[:9]:  # every empty slot holds a fake
+        assert all(len(s.labels) == sc.sensors.camera.slots for s in wf.sensors)
+    for wf in frames[22:]:
+        assert all(np.isnan(s.ranges_m).all() for s in wf.sensors)
