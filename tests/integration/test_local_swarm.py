@@ -46,10 +46,11 @@ def test_networked_run_writes_a_complete_run_directory(demo_run: Path) -> None:
     assert set(m["rpe_rmse_m_per_drone"]) == {"0", "1", "2", "3", "4"}
     assert m["match"]["f1"] > 0.5
     for agent in m["comm"]["per_agent"].values():
-        # PVO and poses: one of each published per frame, four neighbours heard
-        assert agent["tx_msgs_per_s"] == pytest.approx(20.0, rel=0.01)
-        assert agent["rx_msgs_per_s"] == pytest.approx(80.0, rel=0.01)
-        assert set(agent["by_topic"]) == {"pvo", "poses"}
+        # PVO and poses once per frame, the full state once per second; four neighbours
+        assert agent["tx_msgs_per_s"] == pytest.approx(21.0, rel=0.01)
+        assert agent["rx_msgs_per_s"] == pytest.approx(84.0, rel=0.01)
+        assert set(agent["by_topic"]) == {"pvo", "poses", "state"}
+        assert agent["by_topic"]["state"]["tx_msgs_per_s"] == pytest.approx(1.0)
     assert m["comm"]["sim_feed"]["mean_rx_bytes_per_s"] > 0
     assert m["latency_ms"]["p50"] > 0
     for name in ("estimates.csv", "comm.csv", "frames.csv", "scenario.yaml", "run.json"):
@@ -72,7 +73,7 @@ def test_networked_lockstep_equals_offline(demo_run: Path, tmp_path: Path) -> No
     a, b = _metrics(demo_run), _metrics(out)
     assert a["rpe_rmse_m"] == b["rpe_rmse_m"]
     assert a["match"] == b["match"]
-    for topic in ("pvo", "poses"):
+    for topic in ("pvo", "poses", "state"):
         ta, tb = (
             a["comm"]["per_agent"]["0"]["by_topic"][topic],
             b["comm"]["per_agent"]["0"]["by_topic"][topic],
@@ -102,3 +103,42 @@ def test_validate_every_shipped_scenario() -> None:
     for path in sorted((ROOT / "scenarios").glob("*.yaml")):
         res = _run(["validate", str(path)], timeout=60)
         assert res.returncode == 0, res.stderr
+
+
+CRASH = """
+name: crash-test
+seed: 5
+duration_s: 12
+formation: {drones: 5, radius_m: 4.0}
+trajectory: {start_m: [-12, 0], length_m: 24}
+faults:
+  crashes: [{drone: 3, at_s: 4, restart_after_s: 3}]
+"""
+
+
+def test_crashed_agent_restarts_and_converges_without_truth(tmp_path: Path) -> None:
+    sc = tmp_path / "crash.yaml"
+    sc.write_text(CRASH)
+    out = tmp_path / "run"
+    res = _run(["run", str(sc), "--out", str(out)])
+    assert res.returncode == 0, res.stderr
+    run = json.loads((out / "run.json").read_text())
+    assert run["restarts"] == {"3": 1} and run["failures"] == []
+    assert (out / "logs" / "agent-3.r1.log").exists()
+    import numpy as np
+
+    r = np.genfromtxt(out / "estimates.csv", delimiter=",", names=True)
+    mine = r["observer"] == 3
+    frames = np.unique(r["frame"][mine])
+    assert frames.min() == 0 and frames.max() == 119
+    assert not np.any((frames >= 40) & (frames < 70))  # dead from 4 s to 7 s
+    err = np.sqrt(
+        (r["est_x"] - r["true_x"]) ** 2
+        + (r["est_y"] - r["true_y"]) ** 2
+        + (r["est_z"] - r["true_z"]) ** 2
+    )
+    before = np.sqrt(np.mean(err[mine & (r["frame"] < 40)] ** 2))
+    after = np.sqrt(np.mean(err[mine & (r["frame"] >= 75)] ** 2))
+    assert after <= 1.5 * before + 0.05, (before, after)
+    m = _metrics(out)
+    assert m["reliability"]["per_agent"]["3"]["restarts"] == 1
