@@ -24,6 +24,7 @@ from swarm_runtime.messages import (
     PosesMsg,
     PvoMsg,
     SensorsMsg,
+    StateMsg,
     TelemetryMsg,
     TruthMsg,
     decode,
@@ -82,6 +83,25 @@ def _samples() -> list[Message]:
             comm={"pvo": [10, 1, 40, 4], "poses": [0, 0, 0, 0]},
             rejected=2,
             missing=1,
+            dropped=5,
+            late=1,
+        ),
+        PosesMsg(
+            frame=8,
+            drone=1,
+            ids=np.array([0, 2, 3]),
+            t=np.ones((3, 3)),
+            var=np.ones(3),
+            observed=np.array([True, False, True]),
+            ranges_m=np.array([4.0, -1.0, 2.5]),
+        ),
+        StateMsg(
+            frame=10,
+            drone=2,
+            ids=np.array([0, 1]),
+            rotvec=np.array([[0.0, 0.0, 0.5], [0.1, 0.0, -0.2]]),
+            t=np.array([[3.0, 1.0, 0.0], [-2.0, 4.0, 0.5]]),
+            var=np.array([0.01, 0.2]),
         ),
         ControlMsg(command="end", frame=200),
     ]
@@ -124,7 +144,17 @@ def _as_wire(msg: Message) -> Message:
     if isinstance(msg, PvoMsg):
         return PvoMsg(msg.frame, msg.drone, _f32(msg.pvo))
     if isinstance(msg, PosesMsg):
-        return PosesMsg(msg.frame, msg.drone, msg.ids, _f32(msg.t), _f32(msg.var))
+        return PosesMsg(
+            msg.frame,
+            msg.drone,
+            msg.ids,
+            _f32(msg.t),
+            _f32(msg.var),
+            msg.observed,
+            _f32(msg.ranges_m),
+        )
+    if isinstance(msg, StateMsg):
+        return StateMsg(msg.frame, msg.drone, msg.ids, _f32(msg.rotvec), _f32(msg.t), _f32(msg.var))
     if isinstance(msg, TelemetryMsg):
         return TelemetryMsg(
             msg.frame,
@@ -136,6 +166,8 @@ def _as_wire(msg: Message) -> Message:
             msg.comm,
             msg.rejected,
             msg.missing,
+            msg.dropped,
+            msg.late,
         )
     return msg
 
@@ -315,7 +347,7 @@ def test_wrong_version(version: Any) -> None:
         decode(_with(SAMPLES[-1], 0, version))
 
 
-@pytest.mark.parametrize("kind", [0, 7, 99, -1, True, 6.0, "control", None, [6]])
+@pytest.mark.parametrize("kind", [0, 8, 99, -1, True, 6.0, "control", None, [6]])
 def test_wrong_kind(kind: Any) -> None:
     with pytest.raises(MessageError, match="unknown message kind"):
         decode(_with(SAMPLES[-1], 1, kind))
@@ -330,7 +362,7 @@ def test_wrong_field_counts(msg: Message) -> None:
 
 
 def _bad_cases() -> list[tuple[str, bytes]]:
-    s, tr, pv, po, te, co = SAMPLES[0], SAMPLES[2], SAMPLES[3], SAMPLES[4], SAMPLES[6], SAMPLES[7]
+    s, tr, pv, po, te, co = SAMPLES[0], SAMPLES[2], SAMPLES[3], SAMPLES[4], SAMPLES[6], SAMPLES[-1]
     nan32 = np.array([np.nan], np.float32).tobytes()
     f32x6 = np.zeros(6, np.float32)
     return [

@@ -140,7 +140,7 @@ def test_comm_rates_hand_made(run_dir: Path) -> None:
     assert a1["rx_bytes_per_s"] == pytest.approx(300.0)
     assert a0["by_topic"]["pvo"]["tx_bytes_per_s"] == pytest.approx(100.0)
     assert a1["by_topic"]["poses"]["rx_bytes_per_s"] == pytest.approx(200.0)
-    assert set(a0["by_topic"]) == {"pvo", "poses"}  # the sim feed is not swarm load
+    assert set(a0["by_topic"]) == {"pvo", "poses", "state"}  # the sim feed is not swarm load
     assert comm["mean_tx_bytes_per_s"] == pytest.approx(225.0)
     assert comm["mean_rx_bytes_per_s"] == pytest.approx(225.0)
     assert comm["sim_feed"]["mean_rx_bytes_per_s"] == pytest.approx(1000.0)
