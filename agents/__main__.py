@@ -17,6 +17,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse
 import logging
 import sys
+from pathlib import Path
 
 from agents.agent import run_agent
 from swarm_runtime.errors import LaunchError, ScenarioError
@@ -30,6 +31,8 @@ def add_agent_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect")
     p.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on")
+    p.add_argument("--tls-dir", help="certificates made by `swarm certs` (mutual TLS)")
+    p.add_argument("--identity", help="certificate name in --tls-dir (default drone-<id>)")
     p.add_argument("--mode", choices=("client", "peer"), default="client")
     p.add_argument("--run-id", required=True, help="key namespace of the run")
     p.add_argument("--log-level", default="WARNING")
@@ -50,7 +53,17 @@ def agent_main(args: argparse.Namespace) -> int:
     if not 0 <= args.id < scenario.n_drones:
         print(f"error: --id {args.id} outside 0..{scenario.n_drones - 1}", file=sys.stderr)
         return 2
-    session = SessionConfig(mode=args.mode, listen=tuple(args.listen), connect=tuple(args.connect))
+    options: dict[str, object] = {}
+    if args.tls_dir:
+        from swarm_runtime.security import tls_options
+
+        name = args.identity or f"drone-{args.id}"
+        options = tls_options(
+            Path(args.tls_dir), name, listen=bool(args.listen), connect=bool(args.connect)
+        )
+    session = SessionConfig(
+        mode=args.mode, listen=tuple(args.listen), connect=tuple(args.connect), options=options
+    )
     try:
         run_agent(scenario, args.id, session, args.run_id, rejoin=args.rejoin)
     except LaunchError as err:

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from swarm_runtime.errors import LaunchError, ReportError, ScenarioError
 from swarm_runtime.scenario import Scenario, dump_scenario, load_scenario
+from swarm_runtime.transport import SessionConfig
 
 log = logging.getLogger("swarm")
 
@@ -119,14 +120,93 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_world(args: argparse.Namespace) -> int:
+def session_config(args: argparse.Namespace, mode: str) -> SessionConfig:
+    """SessionConfig from --connect/--listen and the optional --tls-dir/--identity."""
     from swarm_runtime.transport import SessionConfig
+
+    options: dict[str, object] = {}
+    if getattr(args, "tls_dir", None):
+        from swarm_runtime.security import tls_options
+
+        if not args.identity:
+            raise LaunchError("--tls-dir needs --identity (e.g. drone-3, world, router)")
+        options = tls_options(
+            Path(args.tls_dir), args.identity, listen=bool(args.listen), connect=bool(args.connect)
+        )
+    return SessionConfig(
+        mode=mode,  # type: ignore[arg-type]
+        listen=tuple(args.listen),
+        connect=tuple(args.connect),
+        options=options,
+    )
+
+
+def add_network_arguments(p: argparse.ArgumentParser, connect_help: str) -> None:
+    p.add_argument("--connect", action="append", default=[], help=connect_help)
+    p.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on")
+    p.add_argument("--tls-dir", help="certificates made by `swarm certs` (mutual TLS)")
+    p.add_argument("--identity", help="certificate name in --tls-dir: drone-K, world, ...")
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from swarm_runtime.transport import open_session
+
+    conf = session_config(args, "router")
+    if args.acl_run is not None:
+        from swarm_runtime.security import access_control
+
+        options = dict(conf.options)
+        options["access_control"] = access_control(args.acl_run, args.acl_drones)
+        conf = SessionConfig(conf.mode, conf.listen, conf.connect, options)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    with open_session(conf):
+        print(f"router listening on {', '.join(conf.listen)} (Ctrl-C to stop)", flush=True)
+        stop.wait(args.duration if args.duration else None)
+    return 0
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    import time
+
+    from rich.live import Live
+    from rich.text import Text
+
+    from swarm_runtime.monitor import Monitor
+    from swarm_runtime.transport import Bus, open_session
+
+    with open_session(session_config(args, "client")) as zs:
+        bus = Bus(zs)
+        try:
+            mon = Monitor(bus, args.run_id)
+            mon.start()
+            end = time.monotonic() + args.duration if args.duration else float("inf")
+            if args.plain:
+                next_print = 0.0
+                while time.monotonic() < end:
+                    mon.poll(0.1)
+                    if time.monotonic() >= next_print:
+                        print("\n".join(mon.lines()), flush=True)
+                        next_print = time.monotonic() + args.interval
+            else:
+                with Live(Text(""), refresh_per_second=4) as live:
+                    while time.monotonic() < end:
+                        mon.poll(0.1)
+                        live.update(Text("\n".join(mon.lines())))
+        finally:
+            bus.close()
+    return 0
+
+
+def cmd_world(args: argparse.Namespace) -> int:
     from swarm_runtime.world_node import run_world
 
     sc = load_scenario(args.scenario, _overrides(args))
-    session = SessionConfig(
-        mode=args.session_mode, listen=tuple(args.listen), connect=tuple(args.connect)
-    )
+    session = session_config(args, args.session_mode)
     stats = run_world(sc, session, args.run_id or sc.network.run_id or "swarm")
     log.info("world done: %s", stats)
     return 0
@@ -180,8 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     w = sub.add_parser("world", help="run the simulator process that feeds the agents")
     scenario_args(w)
-    w.add_argument("--connect", action="append", default=[], help="Zenoh endpoint")
-    w.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on")
+    add_network_arguments(w, "Zenoh endpoint (the router)")
     w.add_argument("--session-mode", choices=("client", "peer", "router"), default="client")
     w.add_argument("--mode", choices=("lockstep", "realtime"))
     w.add_argument("--run-id", help="key namespace of the run")
@@ -190,6 +269,28 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("agent", help="run one drone agent (same as python -m agents)")
     add_agent_arguments(a)
     a.set_defaults(func=cmd_agent)
+
+    ro = sub.add_parser("router", help="run a Zenoh router (a Python session in router mode)")
+    add_network_arguments(ro, "another router to connect to")
+    ro.add_argument("--acl-run", help="enforce per-drone access control for this run id")
+    ro.add_argument("--acl-drones", type=int, default=64, help="drone count for --acl-run")
+    ro.add_argument("--duration", type=float, help="stop after this many seconds")
+    ro.set_defaults(func=cmd_router)
+
+    mo = sub.add_parser("monitor", help="live table: alive, frame rate, bytes/s, RPE")
+    add_network_arguments(mo, "Zenoh endpoint (the router)")
+    mo.add_argument("--run-id", default="*", help="run to watch (default: any)")
+    mo.add_argument("--duration", type=float, help="stop after this many seconds")
+    mo.add_argument("--plain", action="store_true", help="print plain text tables")
+    mo.add_argument("--interval", type=float, default=1.0, help="seconds between tables")
+    mo.set_defaults(func=cmd_monitor)
+
+    try:
+        from swarm_runtime.security import add_certs_command
+
+        add_certs_command(sub)
+    except ImportError:  # the cryptography package is optional at import time
+        pass
     return p
 
 

@@ -104,9 +104,12 @@ class _Supervisor:
     """Children of one run, the fault schedule (crashes, restarts, late joins) and the
     restart-on-failure policy, driven by the simulated time the recorder has reached."""
 
-    def __init__(self, sc: Scenario, argv_common: list[str], log_dir: Path) -> None:
+    def __init__(
+        self, sc: Scenario, argv_common: list[str], net: dict[int, list[str]], log_dir: Path
+    ) -> None:
         self.sc = sc
         self.common = argv_common
+        self.net = net
         self.log_dir = log_dir
         self.agents: dict[int, Child] = {}
         self.all: list[Child] = []
@@ -127,7 +130,7 @@ class _Supervisor:
         name = f"agent-{i}.r{n}" if again else f"agent-{i}"
         if again:
             self.restarts[str(i)] = n
-        argv = [sys.executable, "-m", "agents", "--id", str(i), *self.common]
+        argv = [sys.executable, "-m", "agents", "--id", str(i), *self.common, *self.net[i]]
         if rejoin:
             argv.append("--rejoin")
         child = _spawn(name, argv, self.log_dir)
@@ -180,13 +183,28 @@ def run_swarm(
     run_id = sc.network.run_id or secrets.token_hex(3)
     log_dir = run_dir / "logs"
     log_dir.mkdir(parents=True, exist_ok=True)
-    port = free_tcp_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    connect = sc.network.router_endpoint or endpoint
-    router = SessionConfig(mode="router", listen=(endpoint,))
-    rec = Recorder(run_dir, sc, pgo=sc.pgo.enabled, network=f"router {connect}")
-    common = ["--scenario", str(scenario_file), "--connect", connect, "--run-id", run_id]
-    sup = _Supervisor(sc, common, log_dir)
+    if sc.network.mode == "peer":
+        # full mesh on loopback: process k listens on its own port and connects to all
+        # earlier ones (launcher, world, agents); gossip completes the picture
+        ports = [f"tcp/127.0.0.1:{free_tcp_port()}" for _ in range(sc.n_drones + 2)]
+        router = SessionConfig(mode="peer", listen=(ports[0],))
+        network = f"peer mesh {ports[0]}"
+        world_net = ["--session-mode", "peer", "--listen", ports[1], "--connect", ports[0]]
+        agent_net = {
+            i: ["--mode", "peer", "--listen", ports[i + 2]]
+            + [a for ep in ports[: i + 2] for a in ("--connect", ep)]
+            for i in range(sc.n_drones)
+        }
+    else:
+        endpoint = sc.network.router_listen or f"tcp/127.0.0.1:{free_tcp_port()}"
+        connect = sc.network.router_endpoint or endpoint.replace("/0.0.0.0:", "/127.0.0.1:")
+        router = SessionConfig(mode="router", listen=(endpoint,))
+        network = f"router {connect}"
+        world_net = ["--connect", connect]
+        agent_net = {i: ["--connect", connect] for i in range(sc.n_drones)}
+    rec = Recorder(run_dir, sc, pgo=sc.pgo.enabled, network=network)
+    common = ["--scenario", str(scenario_file), "--run-id", run_id]
+    sup = _Supervisor(sc, common, agent_net, log_dir)
     failures: list[str] = []
     t0 = time.perf_counter()
     finished = False
@@ -199,7 +217,7 @@ def run_swarm(
                 bus.subscribe(keys.telemetry_all(run_id), "telemetry")
                 sup.start()
                 world_argv = [sys.executable, "-m", "swarm_runtime.cli", "world"]
-                world_argv += [str(scenario_file), "--connect", connect, "--run-id", run_id]
+                world_argv += [str(scenario_file), "--run-id", run_id, *world_net]
                 world = _spawn("world", world_argv, log_dir)
                 sup.all.append(world)
                 finished = _supervise(bus, rec, world, sup, failures, on_progress)

@@ -197,6 +197,10 @@ class NetworkConfig(_Model):
     router_endpoint: str | None = Field(
         default=None, description="connect to this router instead of starting one (tcp/HOST:PORT)"
     )
+    router_listen: str | None = Field(
+        default=None,
+        description="listen endpoint of the router `swarm run` hosts; default a free loopback port",
+    )
     run_id: str | None = Field(
         default=None, description="key namespace of the run; default: random"
     )
