@@ -36,6 +36,7 @@ def add_agent_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("client", "peer"), default="client")
     p.add_argument("--run-id", required=True, help="key namespace of the run")
     p.add_argument("--log-level", default="WARNING")
+    p.add_argument("--stats-out", help="write the agent's counters and byte totals (JSON) at exit")
     p.add_argument(
         "--rejoin",
         action="store_true",
@@ -65,7 +66,8 @@ def agent_main(args: argparse.Namespace) -> int:
         mode=args.mode, listen=tuple(args.listen), connect=tuple(args.connect), options=options
     )
     try:
-        run_agent(scenario, args.id, session, args.run_id, rejoin=args.rejoin)
+        stats = Path(args.stats_out) if args.stats_out else None
+        run_agent(scenario, args.id, session, args.run_id, rejoin=args.rejoin, stats_out=stats)
     except LaunchError as err:
         print(f"error: {err}", file=sys.stderr)
         return 3

@@ -12,11 +12,13 @@ packet loss is applied on receipt by a seeded draw per (link, topic, frame).
 
 from __future__ import annotations
 
+import json
 import logging
 import signal
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import FrameType
 
 from agents.core import AgentCore
@@ -33,6 +35,7 @@ from swarm_runtime.messages import (
     decode,
     encode,
 )
+from swarm_runtime.metering import OVERHEAD_BYTES_PER_MSG
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.supervision import ParentWatch
 from swarm_runtime.transport import Bus, Inbound, SessionConfig, open_session
@@ -116,6 +119,8 @@ class Agent:
             self._advance()
             if self._send_state:
                 self._publish_state()
+        while self._phase != "idle":  # the end came while a frame was in flight: finish it
+            self._finish_phase(force=True)
 
     def _dispatch(self, item: Inbound) -> None:
         try:
@@ -135,6 +140,7 @@ class Agent:
                     self.states[msg.drone] = msg
                 return
         elif item.topic == "control" and isinstance(msg, ControlMsg):
+            self.bus.meter.rx(item.topic, item.key, len(item.payload))
             self.stop.set()
             return
         elif (
@@ -173,7 +179,7 @@ class Agent:
     def _start_frame(self, msg: SensorsMsg) -> None:
         if msg.frame <= self.core.frame:
             return
-        if self._phase != "idle":  # a new frame before this one finished (realtime)
+        while self._phase != "idle":  # a new frame before this one finished (realtime)
             self._finish_phase(force=True)
         self._t_start = time.perf_counter()
         if not self.initialized:
@@ -279,15 +285,48 @@ class Agent:
             dropped=self.stats.dropped_injected,
             late=self.stats.late,
         )
-        self.bus.put(keys.telemetry(self.run, self.drone), encode(tel), "telemetry", metered=False)
+        # metered under its own topic: not comm load, but it crosses the link
+        self.bus.put(keys.telemetry(self.run, self.drone), encode(tel), "telemetry")
         if frame % STATE_PERIOD_FRAMES == 0 or self._send_state:
             self._publish_state()
         for k in [k for k in self._arrived if k[1] < frame]:
             del self._arrived[k]
 
 
+def _wire_totals(bus: Bus) -> dict[str, list[int]]:
+    """Link totals per topic. Zenoh hands a session its own puts on the swarm topics
+    locally (the agent subscribes to every drone's key), so those are taken out of rx."""
+    out = bus.wire.totals()
+    for topic in keys.LOAD_TOPICS:
+        if topic in out:
+            tx_b, tx_n, rx_b, rx_n = out[topic]
+            out[topic] = [tx_b, tx_n, max(0, rx_b - tx_b), max(0, rx_n - tx_n)]
+    return out
+
+
+def _write_stats(path: Path, agent: Agent, bus: Bus) -> None:
+    """The agent's counters and per-topic meter totals as JSON (for tests and tools)."""
+    data = {
+        "drone": agent.drone,
+        "frames": agent.stats.frames,
+        "rejected": agent.stats.rejected,
+        "dropped_injected": agent.stats.dropped_injected,
+        "missing": agent.stats.missing,
+        "late": agent.stats.late,
+        "meter": bus.meter.totals(),  # topic -> [tx_bytes, tx_msgs, rx_bytes, rx_msgs]
+        "wire": _wire_totals(bus),  # the same for every sample that crossed the link
+        "overhead_bytes_per_msg": OVERHEAD_BYTES_PER_MSG,
+    }
+    path.write_text(json.dumps(data, indent=1), encoding="utf-8")
+
+
 def run_agent(
-    scenario: Scenario, drone: int, session: SessionConfig, run_id: str, rejoin: bool = False
+    scenario: Scenario,
+    drone: int,
+    session: SessionConfig,
+    run_id: str,
+    rejoin: bool = False,
+    stats_out: Path | None = None,
 ) -> AgentStats:
     """Join the network, run until the world says ``end`` (or SIGTERM/SIGINT), clean up."""
     if not 0 <= drone < scenario.n_drones:
@@ -308,5 +347,7 @@ def run_agent(
             agent.run_forever()
         finally:
             bus.close()
+            if stats_out is not None:
+                _write_stats(stats_out, agent, bus)
     log.info("agent %d done: %s", drone, agent.stats)
     return agent.stats

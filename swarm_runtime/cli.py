@@ -25,7 +25,7 @@ import logging
 import sys
 from pathlib import Path
 
-from swarm_runtime.errors import LaunchError, ReportError, ScenarioError
+from swarm_runtime.errors import LaunchError, ReportError, ScenarioError, SecurityError
 from swarm_runtime.scenario import Scenario, dump_scenario, load_scenario
 from swarm_runtime.transport import SessionConfig
 
@@ -285,12 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--interval", type=float, default=1.0, help="seconds between tables")
     mo.set_defaults(func=cmd_monitor)
 
-    try:
-        from swarm_runtime.security import add_certs_command
+    from swarm_runtime.security import add_certs_command
 
-        add_certs_command(sub)
-    except ImportError:  # the cryptography package is optional at import time
-        pass
+    add_certs_command(sub)
     return p
 
 
@@ -303,7 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    except ReportError as err:
+    except (ReportError, SecurityError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except LaunchError as err:

@@ -23,3 +23,7 @@ class LaunchError(SwarmError):
 
 class ReportError(SwarmError):
     """A run directory cannot be turned into a report (a file is missing or unreadable)."""
+
+
+class SecurityError(SwarmError):
+    """Certificates or TLS / access-control settings are missing or wrong (exit status 2)."""

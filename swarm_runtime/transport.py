@@ -103,6 +103,9 @@ class Bus:
     def __init__(self, session: zenoh.Session, meter: Meter | None = None) -> None:
         self.session = session
         self.meter = meter or Meter()
+        # every sample that arrived, counted in Zenoh's callback before any validation,
+        # loss injection or lateness check: what really crossed the link
+        self.wire = Meter()
         self.inbox: queue.Queue[Inbound] = queue.Queue()
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []
@@ -113,6 +116,7 @@ class Bus:
             pub = self.session.declare_publisher(key)
             self._publishers[key] = pub
         pub.put(payload)
+        self.wire.tx(topic, key, len(payload))
         if metered:
             self.meter.tx(topic, key, len(payload))
 
@@ -120,7 +124,9 @@ class Bus:
         """Queue every sample on ``key_expr`` as an :class:`Inbound` labelled ``topic``."""
 
         def on_sample(sample: zenoh.Sample) -> None:
-            self.inbox.put(Inbound(str(sample.key_expr), topic, sample.payload.to_bytes()))
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            self.wire.rx(topic, key, len(payload))
+            self.inbox.put(Inbound(key, topic, payload))
 
         self._handles.append(self.session.declare_subscriber(key_expr, on_sample))
 

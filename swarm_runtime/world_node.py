@@ -136,7 +136,7 @@ def run_world(scenario: Scenario, session: SessionConfig, run_id: str) -> WorldS
                         stats.deadline_misses += 1
                 stats.frames += 1
             if sc.mode == "realtime":
-                time.sleep(min(1.0, 5 * sc.dt_s))
+                time.sleep(1.5)  # quiet before the end: links idle, counters settle
             bus.put(keys.control(run_id), encode(ControlMsg("end", stats.frames)), "control")
             time.sleep(0.2)
         finally:
