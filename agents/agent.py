@@ -73,7 +73,9 @@ class Agent:
         self.core = AgentCore(scenario, drone)
         self.loss = LossModel(scenario)
         self.stats = AgentStats()
-        self.alive = {j for j in range(scenario.n_drones) if j != drone}
+        # neighbours expected from the start; late joiners appear through liveliness
+        late = {lj.drone for lj in scenario.faults.late_joins}
+        self.alive = {j for j in range(scenario.n_drones) if j != drone and j not in late}
         self._alive_lock = threading.Lock()
         self.stop = threading.Event()
         self._arrived: dict[tuple[str, int], set[int]] = {}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -108,3 +109,48 @@ def test_sigkill_of_the_launcher_leaves_no_orphan(tmp_path: Path) -> None:
         _kill_leftovers(_children_of_run(run_dir))
     report = write_report(run_dir)
     assert report.metrics["frames"] > 0
+
+
+RESTART = """
+name: restart-test
+seed: 6
+duration_s: 10
+formation: {drones: 5, radius_m: 4.0}
+trajectory: {start_m: [-10, 0], length_m: 20}
+faults:
+  restart_on_failure: true
+  late_joins: [{drone: 4, at_s: 3.0}]
+"""
+
+
+def test_unplanned_death_is_reported_and_restarted_and_a_late_agent_joins(
+    tmp_path: Path,
+) -> None:
+    sc = tmp_path / "restart.yaml"
+    sc.write_text(RESTART)
+    run_dir = tmp_path / "run"
+    argv = [sys.executable, "-m", "swarm_runtime.cli", "run", str(sc), "--out", str(run_dir)]
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait_for_frames(run_dir, proc, 90)
+        victims = subprocess.run(
+            ["pgrep", "-f", "--", f"--id 1 --scenario {run_dir}"], capture_output=True, text=True
+        ).stdout.split()
+        assert len(victims) == 1
+        os.kill(int(victims[0]), signal.SIGKILL)  # the agent this test's run started
+        assert proc.wait(timeout=180) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        _kill_leftovers(_children_of_run(run_dir))
+    run = json.loads((run_dir / "run.json").read_text())
+    assert any("agent-1 exited with status -9" in f for f in run["failures"]), run["failures"]
+    assert run["restarts"].get("1") == 1 and (run_dir / "logs" / "agent-1.r1.log").exists()
+    assert "4" not in run["restarts"]  # a late join is a start, not a restart
+    frames = {}
+    for line in (run_dir / "frames.csv").read_text().splitlines()[1:]:
+        f, agent = (int(x) for x in line.split(",")[:2])
+        frames.setdefault(agent, set()).add(f)
+    assert min(frames[4]) == 30 and max(frames[4]) == 99  # joined at 3 s, ran to the end
+    assert max(frames[1]) == 99  # the restarted agent reached the end
