@@ -57,6 +57,7 @@ class AgentStats:
     dropped_injected: int = 0
     missing: int = 0
     late: int = 0
+    deadline_misses: int = 0
     rejected_by_key: dict[str, int] = field(default_factory=dict)
 
 
@@ -181,7 +182,9 @@ class Agent:
     def _start_frame(self, msg: SensorsMsg) -> None:
         if msg.frame <= self.core.frame:
             return
-        while self._phase != "idle":  # a new frame before this one finished (realtime)
+        if self._phase != "idle":  # a new frame before this one finished (realtime)
+            self.stats.deadline_misses += 1
+        while self._phase != "idle":
             self._finish_phase(force=True)
         self._t_start = time.perf_counter()
         if not self.initialized:
@@ -286,6 +289,7 @@ class Agent:
             missing=self.core.neighbours.stale_count(frame, self.sc.estimator.stale_after_frames),
             dropped=self.stats.dropped_injected,
             late=self.stats.late,
+            deadline_misses=self.stats.deadline_misses,
         )
         # metered under its own topic: not comm load, but it crosses the link
         self.bus.put(keys.telemetry(self.run, self.drone), encode(tel), "telemetry")
@@ -315,6 +319,7 @@ def _write_stats(path: Path, agent: Agent, bus: Bus) -> None:
         "dropped_injected": agent.stats.dropped_injected,
         "missing": agent.stats.missing,
         "late": agent.stats.late,
+        "deadline_misses": agent.stats.deadline_misses,
         "meter": bus.meter.totals(),  # topic -> [tx_bytes, tx_msgs, rx_bytes, rx_msgs]
         "wire": _wire_totals(bus),  # the same for every sample that crossed the link
         "overhead_bytes_per_msg": OVERHEAD_BYTES_PER_MSG,

@@ -103,6 +103,7 @@ class TelemetryMsg:
     missing: int = 0  # neighbours whose odometry is stale (not heard for a while)
     dropped: int = 0  # cumulative messages dropped by injected faults on receipt
     late: int = 0  # cumulative neighbour messages that arrived after their frame
+    deadline_misses: int = 0  # cumulative frames cut short because the next one came
 
 
 @dataclass(frozen=True)
@@ -199,6 +200,7 @@ def encode(msg: Message) -> bytes:
                 msg.missing,
                 msg.dropped,
                 msg.late,
+                msg.deadline_misses,
             ]
         )
     if isinstance(msg, StateMsg):
@@ -344,7 +346,7 @@ def _decode_poses(f: list[Any]) -> PosesMsg:
 
 
 def _decode_telemetry(f: list[Any]) -> TelemetryMsg:
-    _expect(f, 13, "telemetry")
+    _expect(f, 14, "telemetry")
     if not isinstance(f[4], bytes) or len(f[4]) % 24 or len(f[4]) > MAX_DRONES * 24:
         raise MessageError("t_est must be N x 3 float64")
     n = len(f[4]) // 24
@@ -372,6 +374,7 @@ def _decode_telemetry(f: list[Any]) -> TelemetryMsg:
         missing=_int(f[10], "missing", 0, 2**62),
         dropped=_int(f[11], "dropped", 0, 2**62),
         late=_int(f[12], "late", 0, 2**62),
+        deadline_misses=_int(f[13], "deadline_misses", 0, 2**62),
     )
 
 

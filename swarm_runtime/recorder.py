@@ -40,7 +40,16 @@ ESTIMATE_COLUMNS = [
     "visible",
 ]
 COMM_COLUMNS = ["second", "agent", "topic", "tx_bytes", "tx_msgs", "rx_bytes", "rx_msgs"]
-FRAME_COLUMNS = ["frame", "agent", "latency_ms", "rejected", "stale", "dropped", "late"]
+FRAME_COLUMNS = [
+    "frame",
+    "agent",
+    "latency_ms",
+    "rejected",
+    "stale",
+    "dropped",
+    "late",
+    "deadline_misses",
+]
 
 
 def write_json_atomic(path: Path, data: Any) -> None:

@@ -43,7 +43,7 @@ ESTIMATE_COLUMNS = (
 )  # fmt: skip
 COMM_COLUMNS = ("second", "agent", "tx_bytes", "tx_msgs", "rx_bytes", "rx_msgs")
 FRAME_COLUMNS = ("frame", "agent", "latency_ms", "rejected", "stale")
-RELIABILITY_COLUMNS = ("dropped", "late")  # newer recorders; optional
+RELIABILITY_COLUMNS = ("dropped", "late", "deadline_misses")  # newer recorders; optional
 _RATE_KEYS = ("tx_bytes", "rx_bytes", "tx_msgs", "rx_msgs")
 
 Table = dict[str, np.ndarray]

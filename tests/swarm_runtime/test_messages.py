@@ -85,6 +85,7 @@ def _samples() -> list[Message]:
             missing=1,
             dropped=5,
             late=1,
+            deadline_misses=2,
         ),
         PosesMsg(
             frame=8,
@@ -168,6 +169,7 @@ def _as_wire(msg: Message) -> Message:
             msg.missing,
             msg.dropped,
             msg.late,
+            msg.deadline_misses,
         )
     return msg
 
