@@ -170,6 +170,7 @@ class Recorder:
                 tel.missing,
                 tel.dropped,
                 tel.late,
+                tel.deadline_misses,
             ]
         )
         second = int(tel.frame // self.scenario.rate_hz)

@@ -332,6 +332,7 @@ def _reliability(info: RunInfo, comm: Table | None, frames: Table | None) -> dic
                 ("rejected", "rejected"),
                 ("dropped_injected", "dropped"),
                 ("late", "late"),
+                ("deadline_misses", "deadline_misses"),
             ):
                 if col in frames:
                     row[key] = int(frames[col][mine].max()) if mine.any() else 0

@@ -77,3 +77,13 @@ def test_matcher_none_is_pure_propagation(tmp_path: Path) -> None:
     rec = run_offline(sc, tmp_path / "n", pgo=True)
     m = write_report(rec.run_dir).metrics
     assert m["match"] is None and m["rpe_rmse_m"] > 0
+
+
+def test_recorder_rows_match_their_header(tmp_path: Path) -> None:
+    """Every CSV the recorder writes has as many fields per row as its header."""
+    sc = _scenario()
+    run_offline(sc, tmp_path / "r", pgo=True)
+    for name in ("estimates.csv", "comm.csv", "frames.csv"):
+        lines = (tmp_path / "r" / name).read_text().splitlines()
+        width = len(lines[0].split(","))
+        assert len(lines) > 1 and all(len(x.split(",")) == width for x in lines[1:]), name
