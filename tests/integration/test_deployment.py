@@ -66,7 +66,11 @@ def test_monitor_shows_the_live_swarm(tmp_path: Path) -> None:
         stderr=subprocess.DEVNULL,
     )
     try:
-        time.sleep(4.0)  # the router and the agents come up
+        est = tmp_path / "run" / "estimates.csv"
+        deadline = time.monotonic() + 90
+        while not (est.is_file() and est.stat().st_size > 5_000):  # the swarm is flying
+            assert time.monotonic() < deadline and run.poll() is None, "the run did not start"
+            time.sleep(0.2)
         mon = subprocess.run(
             [
                 *SWARM,

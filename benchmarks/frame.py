@@ -1,0 +1,92 @@
+"""Per-frame cost of one agent, split by stage, for several swarm sizes.
+
+    .venv/bin/python benchmarks/frame.py            # 4, 8, 16, 32 drones
+    .venv/bin/python benchmarks/frame.py --quick    # 4 and 8 drones, a few frames (CI)
+
+Every drone runs the real agent code in one process (the offline driver's message flow);
+drone 0's stages are timed: prior propagation + matching (predict), the PGO (update),
+and message encode + decode. Prints medians and p99 in milliseconds. Single BLAS thread,
+as in the agent processes.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+from collections import defaultdict  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from agents.core import AgentCore  # noqa: E402
+from swarm_runtime.feed import sensor_messages  # noqa: E402
+from swarm_runtime.messages import decode, encode  # noqa: E402
+from swarm_runtime.scenario import scenario_from_dict  # noqa: E402
+from swarm_runtime.world import World  # noqa: E402
+
+
+def scenario(n: int, frames: int) -> object:
+    return scenario_from_dict({
+        "name": f"bench-{n}", "seed": 11, "duration_s": frames / 10.0,
+        "world": {"area_m": [70, 30, 3], "forest": {"count": 300, "clearance_m": 0.4}},
+        "formation": {"drones": n, "radius_m": 3.0 + 0.25 * n, "spin_rad_s": 0.02},
+        "sensors": {"camera": {"slots": max(8, n + 4)}},
+    })
+
+
+def run(n: int, frames: int) -> dict[str, np.ndarray]:
+    sc = scenario(n, frames)
+    cores = [AgentCore(sc, i) for i in range(n)]  # type: ignore[arg-type]
+    t: dict[str, list[float]] = defaultdict(list)
+    for wf in World(sc).frames():  # type: ignore[arg-type]
+        msgs = sensor_messages(wf)
+        pvos = [decode(encode(c.on_sensors(m))) for c, m in zip(cores, msgs, strict=True)]
+        for c in cores:
+            for p in pvos:
+                if p.drone != c.drone:
+                    c.neighbours.on_pvo(p)  # type: ignore[arg-type]
+        poses = []
+        for c in cores:
+            a = time.perf_counter()
+            out = c.front_end()
+            b = time.perf_counter()
+            payload = encode(out)
+            dec = decode(payload)
+            e = time.perf_counter()
+            poses.append(dec)
+            if c.drone == 0:
+                t["predict"].append(b - a)
+                t["codec"].append(e - b)
+        for c in cores:
+            for p in poses:
+                if p.drone != c.drone:
+                    c.neighbours.on_poses(p)  # type: ignore[arg-type]
+        for c in cores:
+            a = time.perf_counter()
+            c.estimate()
+            if c.drone == 0:
+                t["pgo"].append(time.perf_counter() - a)
+    out = {k: np.array(v[2:]) * 1e3 for k, v in t.items()}  # skip the first (cold) frames
+    out["total"] = out["predict"] + out["codec"] + out["pgo"]
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true")
+    args = p.parse_args()
+    sizes, frames = ((4, 8), 12) if args.quick else ((4, 8, 16, 32), 40)
+    print(f"{'drones':>6} {'stage':>8} {'median ms':>10} {'p99 ms':>8}")
+    for n in sizes:
+        res = run(n, frames if n < 32 else max(12, frames // 2))
+        for stage in ("predict", "pgo", "codec", "total"):
+            v = res[stage]
+            print(f"{n:>6} {stage:>8} {np.median(v):>10.2f} {np.percentile(v, 99):>8.2f}")
+
+
+if __name__ == "__main__":
+    main()
