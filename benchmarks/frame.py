@@ -30,12 +30,16 @@ from swarm_runtime.world import World  # noqa: E402
 
 
 def scenario(n: int, frames: int) -> object:
-    return scenario_from_dict({
-        "name": f"bench-{n}", "seed": 11, "duration_s": frames / 10.0,
-        "world": {"area_m": [70, 30, 3], "forest": {"count": 300, "clearance_m": 0.4}},
-        "formation": {"drones": n, "radius_m": 3.0 + 0.25 * n, "spin_rad_s": 0.02},
-        "sensors": {"camera": {"slots": max(8, n + 4)}},
-    })
+    return scenario_from_dict(
+        {
+            "name": f"bench-{n}",
+            "seed": 11,
+            "duration_s": frames / 10.0,
+            "world": {"area_m": [70, 30, 3], "forest": {"count": 300, "clearance_m": 0.4}},
+            "formation": {"drones": n, "radius_m": 3.0 + 0.25 * n, "spin_rad_s": 0.02},
+            "sensors": {"camera": {"slots": max(8, n + 4)}},
+        }
+    )
 
 
 def run(n: int, frames: int) -> dict[str, np.ndarray]:
