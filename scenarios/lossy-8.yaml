@@ -2,7 +2,7 @@
 # Tests: lost PVO (the neighbour's motion is held: the mean of its last increments, with
 # a larger process noise) and lost poses (fewer shared observations in the PGO). Loss is
 # drawn per (seed, link, topic, frame), so lockstep runs stay reproducible.
-# Expect: RPE at most 1.5 x forest-8's (measured: 0.294 m vs 0.250 m); the run's
+# Expect: RPE at most 1.5 x forest-8's (measured: 0.285 m vs 0.250 m); the run's
 # metrics.json reliability section counts the dropped messages per agent.
 name: lossy-8
 description: forest-8 with 30% loss on every link
