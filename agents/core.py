@@ -44,7 +44,11 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
         observation_var_scale=observation_var_scale(s),
         ego=s.pgo.ego,
         share_inflation=s.pgo.share_inflation,
-        pgo=PgoConfig(huber_delta=s.pgo.huber_delta, max_nfev=s.pgo.max_nfev),
+        pgo=PgoConfig(
+            huber_delta=s.pgo.huber_delta,
+            max_nfev=s.pgo.max_nfev,
+            tol=s.pgo.tolerance,
+        ),
     )
 
 

@@ -173,6 +173,7 @@ class PgoConfig:
     huber_delta: float = 2.0
     max_nfev: int = 20
     method: str = "trf"
+    tol: float = 1e-8  # scipy's ftol = xtol = gtol
 
 
 @dataclass(frozen=True)
@@ -375,6 +376,9 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
         loss=loss,
         f_scale=1.0,
         max_nfev=config.max_nfev,
+        ftol=config.tol,
+        xtol=config.tol,
+        gtol=config.tol,
     )
     phi, t = prob._unpack(res.x)
     cov = _covariance_blocks(res.jac, p)
