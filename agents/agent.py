@@ -17,7 +17,7 @@ import logging
 import signal
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 
@@ -58,7 +58,6 @@ class AgentStats:
     missing: int = 0
     late: int = 0
     deadline_misses: int = 0
-    rejected_by_key: dict[str, int] = field(default_factory=dict)
 
 
 class Agent:
@@ -159,7 +158,6 @@ class Agent:
 
     def _reject(self, key: str, why: str) -> None:
         self.stats.rejected += 1
-        self.stats.rejected_by_key[key] = self.stats.rejected_by_key.get(key, 0) + 1
         log.debug("rejected a payload on %s: %s", key, why)
 
     def _on_neighbour(self, item: Inbound, msg: PvoMsg | PosesMsg) -> None:
@@ -202,15 +200,9 @@ class Agent:
         deadline = time.monotonic() + REJOIN_WAIT_S
         while time.monotonic() < deadline:
             with self._alive_lock:
-                waiting = bool(self.alive - set(self.states))
-            if waiting:  # wait for every live neighbour's state: a reproducible choice
-                item = self.bus.get(0.05)
-                if item is not None and item.topic in (keys.TOPIC_STATE, "control"):
-                    self._dispatch(item)
-                elif item is not None:
-                    self._future.append(item)
-                continue
-            for state in sorted(self.states.values(), key=self._state_quality):
+                complete = self.alive <= set(self.states)
+            # wait for every live neighbour's state first: a reproducible choice
+            for state in sorted(self.states.values(), key=self._state_quality) if complete else []:
                 if self.core.initialize_from(state):
                     log.info("agent %d initialized from drone %d's state", self.drone, state.drone)
                     self.initialized = True

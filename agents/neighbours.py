@@ -34,7 +34,6 @@ class Neighbour:
     recent: list[np.ndarray] = field(default_factory=list)
     last_pvo_frame: int = -1
     share: PosesMsg | None = None
-    alive: bool = True
 
     def stale_frames(self, frame: int) -> int:
         """Frames since the last increment arrived (0 = fresh this frame)."""

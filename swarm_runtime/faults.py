@@ -96,7 +96,6 @@ class LossModel:
     def dropped(self, src: int, dst: int, topic: str, frame: int) -> bool:
         if self.partitioned(src, dst, frame):
             return True
-        p = self.probability(src, dst, topic)
-        if p > 0.0 and uniform_draw(self.seed, src, dst, topic, frame) < p:
+        if LinkLoss(self.seed, self.probability(src, dst, topic)).dropped(src, dst, topic, frame):
             return True
         return self.burst is not None and self.burst.dropped(src, dst, topic, frame)

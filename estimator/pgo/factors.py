@@ -18,13 +18,10 @@ from estimator.geometry import right_jacobian, skew, so3_exp, unit
 
 @dataclass(frozen=True)
 class PriorEval:
-    """residual: (P, 6) [phi / sigma_r, (t - t_prior(phi)) / sigma_t]; jac_diag: (P, 6)
-    diagonal of dr/dx; jac_t_phi: (P, 3, 3) d(translation residual)/dphi (zero without lever).
-    """
+    """residual: (P, 6) [phi / sigma_r, (t - t_prior) / sigma_t]; jac_diag: (P, 6) dr/dx."""
 
     residual: np.ndarray
     jac_diag: np.ndarray
-    jac_t_phi: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -59,35 +56,20 @@ def prior_factor(
     t_prior: np.ndarray,
     sigma_r: np.ndarray,
     sigma_t: np.ndarray,
-    R0: np.ndarray | None = None,
-    lever: np.ndarray | None = None,
 ) -> PriorEval:
     """Prior on each variable; R0 is the prior rotation, so the rotation residual is phi.
-
-    With a lever v_j (the neighbour's own odometry step, v_j = R_dTj^T p_dTj), the prior
-    position depends on the rotation estimate: t_prior(phi) = t_prior + R0 (Exp(phi) - I) v,
-    since the step was applied in the rotated frame. This couples a position correction
-    to the relative rotation, which is what makes the rotation observable from detections.
 
     phi: (P, 3) rotation increment of neighbour j w.r.t. its prior rotation [rad].
     t: (P, 3) position of neighbour j in the reference body frame [m].
     t_prior: (P, 3) prior position of neighbour j in the reference body frame [m].
     sigma_r: (P,) prior rotation standard deviation [rad].
     sigma_t: (P,) prior position standard deviation [m].
-    R0: (P, 3, 3) prior rotations; lever: (P, 3) odometry step [m; neighbour frame at t].
     """
     inv_s = np.concatenate(
         [np.repeat(1.0 / sigma_r[:, None], 3, 1), np.repeat(1.0 / sigma_t[:, None], 3, 1)], 1
     )
-    jac_t_phi = np.zeros((phi.shape[0], 3, 3))
-    dt = t - t_prior
-    if R0 is not None and lever is not None:
-        E = so3_exp(phi)
-        moved = (R0 @ ((E - np.eye(3)) @ lever[:, :, None]))[:, :, 0]
-        dt = dt - moved
-        jac_t_phi = (R0 @ E @ skew(lever) @ right_jacobian(phi)) / sigma_t[:, None, None]
-    residual = np.concatenate([phi, dt], axis=1) * inv_s
-    return PriorEval(residual=residual, jac_diag=inv_s, jac_t_phi=jac_t_phi)
+    residual = np.concatenate([phi, t - t_prior], axis=1) * inv_s
+    return PriorEval(residual=residual, jac_diag=inv_s)
 
 
 def detection_factor(t: np.ndarray, z: np.ndarray, sigma: np.ndarray) -> PointEval:

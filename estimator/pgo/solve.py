@@ -26,7 +26,6 @@ from estimator.geometry import skew, so3_exp
 from estimator.pgo.factors import (
     PairRangeEval,
     PointEval,
-    PriorEval,
     RangeEval,
     ShareEval,
     detection_factor,
@@ -65,11 +64,9 @@ class PoseGraph:
     share_dst: (S,) variable index of target j, or -1 for the reference drone k.
     share_t: (S, 3) neighbour i's estimate of t_i_j [m; neighbour i's body frame].
     share_var: (S,) isotropic variance of share_t [m^2].
-    prior_lever: (P, 3) each neighbour's odometry step in its frame at t [m] (see
-        :func:`estimator.pgo.factors.prior_factor`); zeros = a plain position prior.
     prior_sqrt_info: (P, 6, 6) optional full prior: residual W_j [phi_j, t_j - t_prior_j]
         with W_j^T W_j = inv(cov_j) over [phi (rad), t (m)]; replaces the isotropic
-        variances and the lever (cross-covariance carries the rotation-position coupling).
+        variances (its cross-covariance couples rotation and position).
     ego_sigma: (6,) optional [rad x 3, m x 3] std of the reference drone's own odometry
         error this frame. It adds one 6-DoF variable e = [d, eps], shared by every prior:
         the priors move as T_prior(e) = Exp(-e) T_prior (to first order), so a detection of
@@ -94,7 +91,6 @@ class PoseGraph:
     share_dst: np.ndarray
     share_t: np.ndarray
     share_var: np.ndarray
-    prior_lever: np.ndarray | None = None
     prior_sqrt_info: np.ndarray | None = None
     ego_sigma: np.ndarray | None = None
     pair_src: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -120,9 +116,6 @@ class PoseGraph:
             "share_dst": _f(self.share_dst, (s,)).astype(np.int64),
             "share_t": _f(self.share_t, (s, 3)),
             "share_var": _f(self.share_var, (s,)),
-            "prior_lever": np.zeros((p, 3))
-            if self.prior_lever is None
-            else _f(self.prior_lever, (p, 3)),
             "prior_sqrt_info": None
             if self.prior_sqrt_info is None
             else _f(self.prior_sqrt_info, (p, 6, 6)),
@@ -253,19 +246,53 @@ class _Problem:
         self.pr_has_b = g.pair_dst >= 0
         self.pr_b_cols = 6 * g.pair_dst[self.pr_has_b][:, None] + 3 + np.arange(3)
         self.sig_pr = np.sqrt(g.pair_var)
+        self.ego_A = self._ego_jac() if self.ego else np.zeros((p, 6, 6))
+        self.J_prior = self._prior_jacobian()
+
+    def _ego_jac(self) -> np.ndarray:
+        """(P, 6, 6) d(prior position T_prior(e)) / de, minus-signed as used in d."""
+        g = self.g
+        A = np.zeros((g.n_vars, 6, 6))
+        A[:, :3, :3] = -np.swapaxes(g.prior_R, 1, 2)
+        A[:, 3:, :3] = skew(g.prior_t)
+        A[:, 3:, 3:] = -np.eye(3)
+        return A
+
+    def _prior_jacobian(self) -> np.ndarray:
+        """The (n_res, n_x) Jacobian with only the prior and ego rows filled (constant)."""
+        g, p = self.g, self.g.n_vars
+        J = np.zeros((self.n_res, self.n_x))
+        if g.prior_sqrt_info is not None:
+            blk = 6 * np.arange(p)[:, None] + np.arange(6)
+            J[blk[:, :, None], blk[:, None, :]] = g.prior_sqrt_info
+            if self.ego:
+                assert g.ego_sigma is not None
+                J[: 6 * p, 6 * p :] = -(g.prior_sqrt_info @ self.ego_A).reshape(-1, 6)
+                e = np.arange(6)
+                J[self.n_res - 6 + e, 6 * p + e] = 1.0 / g.ego_sigma
+        else:
+            diag = np.arange(6 * p)
+            J[diag, diag] = np.concatenate(
+                [
+                    np.repeat(1.0 / self.sig_r[:, None], 3, 1),
+                    np.repeat(1.0 / self.sig_t[:, None], 3, 1),
+                ],
+                1,
+            ).ravel()
+        return J
 
     def _unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         xb = x[: 6 * self.g.n_vars].reshape(-1, 6)
         return xb[:, :3], xb[:, 3:]
 
-    def _evals(self, x: np.ndarray) -> tuple[PriorEval, PointEval, RangeEval, ShareEval]:
+    def _evals(self, x: np.ndarray) -> tuple[PointEval, RangeEval, ShareEval]:
+        """The measurement factors (the prior is handled apart: it may be a full one)."""
         g = self.g
         phi, t = self._unpack(x)
         t_dst = np.zeros((g.share_src.size, 3))
         t_dst[self.has_dst] = t[g.share_dst[self.has_dst]]
         src = g.share_src
         return (
-            prior_factor(phi, t, g.prior_t, self.sig_r, self.sig_t, g.prior_R, g.prior_lever),
             detection_factor(t[g.obs_idx], g.obs_t, self.sig_o),
             range_factor(t[g.range_idx], g.range_m, self.sig_d),
             share_factor(g.prior_R[src], phi[src], t[src], t_dst, g.share_t, self.sig_s),
@@ -278,18 +305,15 @@ class _Problem:
         phi, t = self._unpack(x)
         d = np.concatenate([phi, t - self.g.prior_t], axis=1)
         if self.ego:
-            d = d - (self._ego_jac() @ x[-6:])
+            d = d - (self.ego_A @ x[-6:])
         out: np.ndarray = (W @ d[:, :, None])[:, :, 0]
         return out
 
-    def _ego_jac(self) -> np.ndarray:
-        """(P, 6, 6) d(prior position T_prior(e)) / de, minus-signed as used in d."""
-        g = self.g
-        A = np.zeros((g.n_vars, 6, 6))
-        A[:, :3, :3] = -np.swapaxes(g.prior_R, 1, 2)
-        A[:, 3:, :3] = skew(g.prior_t)
-        A[:, 3:, 3:] = -np.eye(3)
-        return A
+    def _prior_residual(self, x: np.ndarray) -> np.ndarray:
+        if self.g.prior_sqrt_info is not None:
+            return self._full_prior(x)
+        phi, t = self._unpack(x)
+        return prior_factor(phi, t, self.g.prior_t, self.sig_r, self.sig_t).residual
 
     def _pairs(self, x: np.ndarray) -> PairRangeEval:
         g = self.g
@@ -299,8 +323,8 @@ class _Problem:
         return pair_range_factor(t[g.pair_src], t_b, g.pair_m, self.sig_pr)
 
     def residual(self, x: np.ndarray) -> np.ndarray:
-        pr, ob, rg, sh = self._evals(x)
-        prior = pr.residual if self.g.prior_sqrt_info is None else self._full_prior(x)
+        ob, rg, sh = self._evals(x)
+        prior = self._prior_residual(x)
         parts = [prior.ravel(), ob.residual.ravel(), rg.residual, sh.residual.ravel()]
         parts.append(self._pairs(x).residual)
         if self.ego:
@@ -309,23 +333,8 @@ class _Problem:
         return np.concatenate(parts)
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
-        pr, ob, rg, sh = self._evals(x)
-        J = np.zeros((self.n_res, x.size))
-        p = self.g.n_vars
-        if self.g.prior_sqrt_info is not None:
-            blk = 6 * np.arange(p)[:, None] + np.arange(6)
-            J[blk[:, :, None], blk[:, None, :]] = self.g.prior_sqrt_info
-            if self.ego:
-                assert self.g.ego_sigma is not None
-                J[: 6 * p, 6 * p :] = -(self.g.prior_sqrt_info @ self._ego_jac()).reshape(-1, 6)
-                e = np.arange(6)
-                J[self.n_res - 6 + e, 6 * p + e] = 1.0 / self.g.ego_sigma
-        else:
-            diag = np.arange(x.size)
-            J[diag, diag] = pr.jac_diag.ravel()
-            a3 = np.arange(3)
-            rows = 6 * np.arange(p)[:, None] + 3 + a3
-            J[rows[:, :, None], (rows - 3)[:, None, :]] = pr.jac_t_phi
+        ob, rg, sh = self._evals(x)
+        J = self.J_prior.copy()  # the prior (and ego) blocks do not depend on x
         J[self.obs_rows[:, :, None], self.obs_cols[:, None, :]] = ob.jac_t
         J[self.rng_rows[:, None], self.rng_cols] = rg.jac_t
         J[self.sh_rows[:, :, None], self.sh_phi_cols[:, None, :]] = sh.jac_phi_i
