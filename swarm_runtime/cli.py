@@ -1,10 +1,13 @@
 """``swarm``: a thin command line over the library functions.
 
-    swarm run SCENARIO [--matcher M] [--no-pgo] [--set k=v]... [--out DIR] [--offline]
+    swarm run SCENARIO [--matcher M] [--no-pgo] [--set k=v]... [--out DIR] [--offline] [--record]
+    swarm replay RUN_DIR/recording.mcap [--matcher M] [--no-pgo] [--offline] [--out DIR]
+    swarm export-tum RUN_DIR [--out DIR]
     swarm validate SCENARIO [--set k=v]...
     swarm agent --id I --scenario FILE --connect tcp/HOST:PORT --run-id RUN
     swarm world SCENARIO --connect tcp/HOST:PORT --run-id RUN
     swarm report RUN_DIR
+    swarm feed RECORDING --connect tcp/HOST:PORT --run-id RUN
 
 Exit status: 0 success, 1 run failed, 2 bad input (scenario, arguments, run directory),
 3 network or launch failure, 130 interrupted. Errors are one clear message, no traceback.
@@ -23,17 +26,26 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse
 import logging
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from swarm_runtime.errors import LaunchError, ReportError, ScenarioError, SecurityError
+from swarm_runtime.recording import RecordingError
 from swarm_runtime.scenario import Scenario, dump_scenario, load_scenario
 from swarm_runtime.transport import SessionConfig
+
+if TYPE_CHECKING:
+    from swarm_runtime.launch import RunResult
+    from swarm_runtime.recorder import Recorder
+
+    OnProgress = Callable[[Recorder, int], None]
 
 log = logging.getLogger("swarm")
 
 
 def _overrides(args: argparse.Namespace) -> list[str]:
-    sets = list(args.set)
+    sets = list(getattr(args, "set", []))
     if getattr(args, "matcher", None):
         sets.append(f"matcher={args.matcher}")
     if getattr(args, "no_pgo", False):
@@ -67,25 +79,23 @@ def _progress_run(sc: Scenario, run: object) -> object:
     )
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from rich.progress import Progress
-
-    from swarm_runtime.launch import default_run_dir, run_swarm
-    from swarm_runtime.offline import run_offline
-    from swarm_runtime.recorder import Recorder
-    from swarm_runtime.report import format_summary, write_report
-
-    sc = load_scenario(args.scenario, _overrides(args))
-    run_dir = Path(args.out) if args.out else default_run_dir(sc)
-    if run_dir.exists() and any(run_dir.iterdir()) and not args.force:
+def _fresh_run_dir(run_dir: Path, force: bool) -> bool:
+    if run_dir.exists() and any(run_dir.iterdir()) and not force:
         print(
             f"error: {run_dir} exists and is not empty; choose another --out or add --force",
             file=sys.stderr,
         )
-        return 2
+        return False
     run_dir.mkdir(parents=True, exist_ok=True)
-    scenario_file = run_dir / "scenario.yaml"
-    scenario_file.write_text(dump_scenario(sc), encoding="utf-8")
+    return True
+
+
+def _execute(sc: Scenario, run_dir: Path, go: Callable[[OnProgress], RunResult]) -> int:
+    """Run ``go(on_progress)`` under a progress bar, then write and print the report."""
+    from rich.progress import Progress
+
+    from swarm_runtime.report import format_summary, write_report
+
     progress = _progress_run(sc, None)
     assert isinstance(progress, Progress)
     with progress:
@@ -95,13 +105,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             rpe = rec.rpe_so_far
             progress.update(task, completed=frames, info=f"RPE {rpe:.3f} m")
 
-        if args.offline:
-            run_offline(sc, run_dir, sc.pgo.enabled, on_frame=lambda f, r: on_progress(r, f + 1))
-            ok = True
-        else:
-            result = run_swarm(sc, scenario_file, run_dir, on_progress=on_progress)
-            ok = result.finished
-            progress.update(task, completed=result.frames)
+        result = go(on_progress)
+        progress.update(task, completed=result.frames)
     try:
         report = write_report(run_dir)
     except ReportError as err:
@@ -109,7 +114,62 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 1
     print(format_summary(report))
     print(f"run directory: {run_dir}")
-    return 0 if ok else 1
+    return 0 if result.finished else 1
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from swarm_runtime.launch import RunResult, default_run_dir, run_swarm
+    from swarm_runtime.offline import run_offline
+
+    sc = load_scenario(args.scenario, _overrides(args))
+    run_dir = Path(args.out) if args.out else default_run_dir(sc)
+    if not _fresh_run_dir(run_dir, args.force):
+        return 2
+    scenario_file = run_dir / "scenario.yaml"
+    scenario_file.write_text(dump_scenario(sc), encoding="utf-8")
+
+    def go(on_progress: OnProgress) -> RunResult:
+        if args.offline:
+
+            def on_frame(frame: int, rec: Recorder) -> None:
+                on_progress(rec, frame + 1)
+
+            rec = run_offline(sc, run_dir, sc.pgo.enabled, on_frame=on_frame, record=args.record)
+            return RunResult(run_dir, True, sc.n_frames, float(rec.info["wall_s"]))
+        return run_swarm(sc, scenario_file, run_dir, on_progress=on_progress, record=args.record)
+
+    return _execute(sc, run_dir, go)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from swarm_runtime.recording import read_recording
+    from swarm_runtime.replay import default_replay_dir, replay, replay_scenario
+
+    recording = read_recording(Path(args.recording))
+    sc = replay_scenario(recording, _overrides(args))
+    run_dir = Path(args.out) if args.out else default_replay_dir(sc)
+    if not _fresh_run_dir(run_dir, args.force):
+        return 2
+    return _execute(sc, run_dir, lambda on: replay(recording, sc, run_dir, args.offline, on))
+
+
+def cmd_feed(args: argparse.Namespace) -> int:
+    from swarm_runtime.recording import read_recording
+    from swarm_runtime.replay import run_feeder
+
+    recording = read_recording(Path(args.recording))
+    sc = load_scenario(args.scenario) if args.scenario else recording.scenario
+    stats = run_feeder(sc, recording.frames, session_config(args, args.session_mode), args.run_id)
+    log.info("feeder done: %s", stats)
+    return 0
+
+
+def cmd_export_tum(args: argparse.Namespace) -> int:
+    from swarm_runtime.tum import export_tum
+
+    res = export_tum(Path(args.run_dir), Path(args.out) if args.out else None)
+    print(f"{len(res.pairs)} observer-target pairs: est_i_j.txt and gt_i_j.txt in {res.out_dir}")
+    return 0
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -247,7 +307,30 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run every agent in this process without Zenoh (same code, lockstep)",
     )
+    r.add_argument("--record", action="store_true", help="also write recording.mcap")
     r.set_defaults(func=cmd_run)
+
+    rp = sub.add_parser("replay", help="re-estimate a recording.mcap with fresh agents")
+    rp.add_argument("recording", help="RUN_DIR/recording.mcap of `swarm run --record`")
+    rp.add_argument("--matcher", help="none | simple@T | learned (default: the recorded one)")
+    rp.add_argument("--no-pgo", action="store_true", help="front end only (the PGO ablation)")
+    rp.add_argument("--offline", action="store_true", help="every agent in this process")
+    rp.add_argument("--out", help="run directory (default runs/<name>-replay-<time>)")
+    rp.add_argument("--force", action="store_true", help="write into a non-empty --out")
+    rp.set_defaults(func=cmd_replay)
+
+    fd = sub.add_parser("feed", help="publish a recording's frames (the world of a replay)")
+    fd.add_argument("recording", help="a recording.mcap")
+    fd.add_argument("--scenario", help="scenario YAML (default: the recorded one)")
+    add_network_arguments(fd, "Zenoh endpoint (the router)")
+    fd.add_argument("--session-mode", choices=("client", "peer", "router"), default="client")
+    fd.add_argument("--run-id", required=True, help="key namespace of the run")
+    fd.set_defaults(func=cmd_feed)
+
+    ex = sub.add_parser("export-tum", help="per-pair trajectories in TUM format (for evo)")
+    ex.add_argument("run_dir")
+    ex.add_argument("--out", help="folder (default RUN_DIR/tum)")
+    ex.set_defaults(func=cmd_export_tum)
 
     v = sub.add_parser("validate", help="check a scenario file; exit 2 if it is wrong")
     scenario_args(v)
@@ -300,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    except (ReportError, SecurityError) as err:
+    except (ReportError, SecurityError, RecordingError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except LaunchError as err:

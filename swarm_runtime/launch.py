@@ -1,7 +1,8 @@
 """``swarm run``: one router session, one world process, one agent process per drone.
 
 The launcher hosts the Zenoh router (a Python session in router mode on a free loopback
-port), records truth and telemetry into the run directory, shows progress, and supervises
+port), records truth and telemetry into the run directory (with ``record``, also every
+sensor frame and inter-agent message into ``recording.mcap``), shows progress, and supervises
 its children: they are started with ``subprocess`` (never fork after a session is open),
 in their own process group, and always reaped: on success after the world's ``end``
 message, otherwise (Ctrl-C, SIGTERM, a child failing) by SIGTERM then SIGKILL, by PID.
@@ -27,9 +28,10 @@ from swarm_runtime import keys
 from swarm_runtime.errors import LaunchError, MessageError
 from swarm_runtime.messages import TelemetryMsg, TruthMsg, decode
 from swarm_runtime.recorder import Recorder
+from swarm_runtime.recording import RECORDING_NAME, McapRecorder, recorded_key_exprs
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.supervision import PARENT_ENV
-from swarm_runtime.transport import Bus, SessionConfig, free_tcp_port, open_session
+from swarm_runtime.transport import Bus, Inbound, SessionConfig, free_tcp_port, open_session
 from swarm_runtime.world_node import membership_schedule
 
 log = logging.getLogger(__name__)
@@ -174,10 +176,17 @@ def run_swarm(
     scenario_file: Path,
     run_dir: Path,
     on_progress: Callable[[Recorder, int], None] | None = None,
+    record: bool = False,
+    feeder_argv: list[str] | None = None,
 ) -> RunResult:
     """Launch the swarm for ``scenario`` (already resolved and written to scenario_file).
 
     scenario_file: the YAML every child loads (the run directory's scenario.yaml).
+    record: also write every sensor frame, swarm message, truth and telemetry to
+        ``run_dir / recording.mcap``.
+    feeder_argv: the command of the process that publishes the frames, to which the run
+        id and network arguments are appended (default ``swarm world scenario_file``;
+        ``swarm replay`` passes its recording feeder).
     """
     sc = scenario
     run_id = sc.network.run_id or secrets.token_hex(3)
@@ -203,7 +212,9 @@ def run_swarm(
         world_net = ["--connect", connect]
         agent_net = {i: ["--connect", connect] for i in range(sc.n_drones)}
     rec = Recorder(run_dir, sc, pgo=sc.pgo.enabled, network=network)
+    tap = McapRecorder(run_dir / RECORDING_NAME, sc, run_id, network) if record else None
     common = ["--scenario", str(scenario_file), "--run-id", run_id]
+    feeder = feeder_argv or [sys.executable, "-m", "swarm_runtime.cli", "world", str(scenario_file)]
     sup = _Supervisor(sc, common, agent_net, log_dir)
     failures: list[str] = []
     t0 = time.perf_counter()
@@ -215,12 +226,13 @@ def run_swarm(
             try:
                 bus.subscribe(keys.truth(run_id), "truth")
                 bus.subscribe(keys.telemetry_all(run_id), "telemetry")
+                for key_expr in recorded_key_exprs(run_id) if tap is not None else ():
+                    bus.subscribe(key_expr, "recorded")
                 sup.start()
-                world_argv = [sys.executable, "-m", "swarm_runtime.cli", "world"]
-                world_argv += [str(scenario_file), "--run-id", run_id, *world_net]
+                world_argv = [*feeder, "--run-id", run_id, *world_net]
                 world = _spawn("world", world_argv, log_dir)
                 sup.all.append(world)
-                finished = _supervise(bus, rec, world, sup, failures, on_progress)
+                finished = _supervise(bus, rec, tap, world, sup, failures, on_progress)
             finally:
                 bus.close()
     except (KeyboardInterrupt, _InterruptedError):
@@ -233,6 +245,9 @@ def run_swarm(
         frames = sum(1 for v in rec.frames_done.values() if v >= sc.n_drones)
         exit_codes = {c.name: c.proc.returncode for c in sup.all}
         extra = {"exit_codes": exit_codes, "failures": failures, "restarts": sup.restarts}
+        if tap is not None:
+            tap.close()
+            extra["recording"] = RECORDING_NAME
         rec.close(wall, finished, extra)
     return RunResult(run_dir, finished, frames, wall, tuple(failures))
 
@@ -244,6 +259,7 @@ def _raise_interrupt(signum: int, _frame: FrameType | None) -> None:
 def _supervise(
     bus: Bus,
     rec: Recorder,
+    tap: McapRecorder | None,
     world: Child,
     sup: _Supervisor,
     failures: list[str],
@@ -254,7 +270,7 @@ def _supervise(
     while True:
         item = bus.get(0.05)
         while item is not None:
-            _record(rec, item.topic, item.payload)
+            _record(rec, tap, item)
             item = bus.get(0.0)
         frame = max(rec.frames_done, default=-1)
         sup.tick(frame, failures)
@@ -267,7 +283,7 @@ def _supervise(
             time.sleep(0.2)
             item = bus.get(0.2)
             while item is not None:
-                _record(rec, item.topic, item.payload)
+                _record(rec, tap, item)
                 item = bus.get(0.05)
             if code != 0:
                 failures.append(f"world exited with status {code} (see logs/world.log)")
@@ -275,16 +291,18 @@ def _supervise(
             return True
 
 
-def _record(rec: Recorder, topic: str, payload: bytes) -> None:
+def _record(rec: Recorder, tap: McapRecorder | None, item: Inbound) -> None:
     try:
-        msg = decode(payload)
+        msg = decode(item.payload)
     except MessageError as err:
-        log.warning("recorder dropped a malformed %s message: %s", topic, err)
+        log.warning("recorder dropped a malformed %s message: %s", item.topic, err)
         return
     if isinstance(msg, TruthMsg):
         rec.on_truth(msg)
     elif isinstance(msg, TelemetryMsg):
         rec.on_telemetry(msg)
+    if tap is not None:
+        tap.write(item.key, item.payload, msg)
 
 
 __all__ = ["RunResult", "default_run_dir", "run_swarm", "stop_children"]

@@ -1,0 +1,340 @@
+"""MCAP recordings of a run: sensor frames, inter-agent messages, ground truth, telemetry.
+
+One channel per Zenoh key (``sim/<run>/drone/<i>/sensors``, ``sim/<run>/truth``,
+``swarm/<run>/drone/<i>/{pvo,poses,state}``, ``tele/<run>/drone/<i>/frame``), message
+encoding ``msgpack``: every message is the exact wire payload that
+:func:`swarm_runtime.messages.encode` produced. One schema per message kind, schema
+encoding ``swarm-fields+json``: a short JSON description of the decoded fields (shape,
+unit, frame). The resolved scenario is the attachment ``scenario.yaml``; run facts are the
+metadata record ``swarm.run``. docs/recording.md has the whole layout.
+
+Times: ``log_time`` is the simulated time of the message's frame, frame / rate_hz [ns];
+``publish_time`` is the wall clock when the recorder got it [ns since the Unix epoch].
+
+Crash safety: messages collect in one zstd chunk per frame; the chunk is written and
+flushed to the operating system as soon as a message of a later frame arrives (and at
+close), so a recorder killed mid-run leaves a file whose complete chunks
+:func:`read_recording` reads back. Such a file lacks its summary and footer
+(:attr:`Recording.closed` is False); ``mcap recover`` from the mcap CLI rebuilds them.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import logging
+import struct
+import time
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import yaml
+import zstandard
+from mcap.exceptions import InvalidMagic, McapError
+from mcap.records import Attachment, Channel, Footer, Header, McapRecord, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from swarm_runtime import keys
+from swarm_runtime import messages as wire
+from swarm_runtime.errors import MessageError, SwarmError
+from swarm_runtime.scenario import Scenario, dump_scenario, scenario_from_dict
+
+log = logging.getLogger(__name__)
+
+RECORDING_NAME = "recording.mcap"
+PROFILE = "swarm"
+MESSAGE_ENCODING = "msgpack"
+SCHEMA_ENCODING = "swarm-fields+json"
+SCENARIO_ATTACHMENT = "scenario.yaml"
+METADATA_NAME = "swarm.run"
+# what a truncated tail raises while it is parsed: short reads, a cut zstd frame, a CRC
+_TRUNCATION_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError)
+
+# Decoded fields of each recorded message kind: name -> shape, unit, frame. A test checks
+# these names against the message dataclasses, so the two cannot drift apart.
+FIELDS: dict[type, dict[str, str]] = {
+    wire.SensorsMsg: {
+        "frame": "int, frame index k",
+        "time_s": "float, k / rate_hz [s]",
+        "drone": "int, the observer i",
+        "pvo": "(6,) body-frame increment dT_i [rotvec rad, t m]",
+        "range_ids": "(K,) int, drones ranged by UWB",
+        "ranges_m": "(K,) UWB ranges [m]",
+        "bearings": "(D, 3) anonymous unit bearings [observer body frame]",
+    },
+    wire.TruthMsg: {
+        "frame": "int, frame index k",
+        "time_s": "float, k / rate_hz [s]",
+        "poses_w": "(N, 6) true poses T_W_i [rotvec rad, position m; world frame]",
+        "labels": "N lists (D_i,) int, true id of each detection of drone i, -1 = fake",
+    },
+    wire.PvoMsg: {
+        "frame": "int, frame index k",
+        "drone": "int, the sender i",
+        "pvo": "(6,) odometry increment [rotvec rad, t m; sender body frame at k-1]",
+    },
+    wire.PosesMsg: {
+        "frame": "int, frame index k",
+        "drone": "int, the sender i",
+        "ids": "(K,) int, targets j",
+        "t": "(K, 3) front-end t_i_j [m; sender body frame]",
+        "var": "(K,) isotropic variance [m^2]",
+        "observed": "(K,) or (0,) bool, target matched to a detection this frame",
+        "ranges_m": "(K,) or (0,) sender's UWB range to each target [m], -1 = none",
+    },
+    wire.StateMsg: {
+        "frame": "int, frame index k",
+        "drone": "int, the sender i",
+        "ids": "(K,) int, targets j",
+        "rotvec": "(K, 3) rotation of each target [rad; sender body frame]",
+        "t": "(K, 3) t_i_j [m; sender body frame]",
+        "var": "(K,) isotropic position variance [m^2]",
+    },
+    wire.TelemetryMsg: {
+        "frame": "int, frame index k",
+        "drone": "int, the observer i",
+        "t_est": "(N, 3) estimated t_i_j for every j, 0 for i [m; i's body frame]",
+        "var": "(N,) isotropic variance of t_est [m^2]",
+        "assignment": "(N,) int, detection matched to each j, -1 = none",
+        "latency_ms": "float, compute time of the frame [ms]",
+        "comm": "topic -> [tx bytes, tx msgs, rx bytes, rx msgs] of the frame",
+        "rejected": "int, malformed payloads dropped (cumulative)",
+        "missing": "int, neighbours with stale odometry",
+        "dropped": "int, messages dropped by injected faults (cumulative)",
+        "late": "int, neighbour messages that came after their frame (cumulative)",
+        "deadline_misses": "int, frames cut short in realtime mode (cumulative)",
+    },
+}
+
+
+class RecordingError(SwarmError):
+    """A recording is missing, not an MCAP file, or not one written by ``--record``."""
+
+
+def recorded_key_exprs(run_id: str) -> tuple[str, ...]:
+    """Key expressions a networked recorder subscribes to besides truth and telemetry:
+    every drone's sensors and every inter-agent topic (``swarm/<run>/drone/*/<topic>``)."""
+    sensors_all = keys.sensors(run_id, 0).replace("/0/", "/*/")
+    return (sensors_all, *(keys.swarm_all(run_id, topic) for topic in keys.LOAD_TOPICS))
+
+
+def schema_json(kind: type) -> bytes:
+    """The JSON description stored as the MCAP schema of one message kind."""
+    doc = {
+        "kind": kind.__name__,
+        "wire": "msgpack array from swarm_runtime.messages.encode; decode with "
+        "swarm_runtime.messages.decode",
+        "wire_schema_version": wire.SCHEMA_VERSION,
+        "fields": FIELDS[kind],
+    }
+    return json.dumps(doc, separators=(",", ":")).encode()
+
+
+@dataclass(frozen=True)
+class FeedFrame:
+    """One frame of the simulator feed: what the world publishes, as decoded messages.
+
+    truth: the frame's ground truth (recorder and scoring only, never given to agents).
+    sensors: one :class:`~swarm_runtime.messages.SensorsMsg` per drone, in drone order.
+    """
+
+    truth: wire.TruthMsg
+    sensors: tuple[wire.SensorsMsg, ...]
+
+
+class McapRecorder:
+    """Writes one ``recording.mcap``; feed it wire payloads in arrival order."""
+
+    def __init__(self, path: Path, scenario: Scenario, run_id: str, network: str) -> None:
+        self.path = path
+        self._ns_per_frame = 1e9 / scenario.rate_hz
+        self._file: IO[bytes] = path.open("wb")
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library="swarm-runtime")
+        now = time.time_ns()
+        scenario_yaml = dump_scenario(scenario).encode()
+        self._writer.add_attachment(now, 0, SCENARIO_ATTACHMENT, "application/yaml", scenario_yaml)
+        info = {
+            "run_id": run_id,
+            "network": network,
+            "wire_schema_version": str(wire.SCHEMA_VERSION),
+            "scenario": scenario.name,
+            "drones": str(scenario.n_drones),
+            "rate_hz": repr(scenario.rate_hz),
+            "seed": str(scenario.seed),
+            "matcher": scenario.matcher,
+            "pgo": str(scenario.pgo.enabled).lower(),
+            "started_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        }
+        self._writer.add_metadata(METADATA_NAME, info)
+        self._file.flush()
+        self._schemas: dict[type, int] = {}
+        self._channels: dict[str, int] = {}
+        self._sequence: Counter[int] = Counter()
+        self._frame = -1
+
+    def write(self, key: str, payload: bytes, msg: wire.Message) -> bool:
+        """Record ``payload`` (the wire bytes of ``msg``) on channel ``key``.
+
+        Flushes the previous frame's chunk when ``msg`` belongs to a later frame. Returns
+        False, recording nothing, for kinds without a schema (control messages).
+        """
+        if type(msg) not in FIELDS:
+            return False
+        if msg.frame > self._frame:
+            if self._frame >= 0:
+                self._writer.flush()
+            self._frame = msg.frame
+        channel = self._channel(key, type(msg))
+        self._sequence[channel] += 1
+        self._writer.add_message(
+            channel_id=channel,
+            log_time=round(msg.frame * self._ns_per_frame),
+            data=payload,
+            publish_time=time.time_ns(),
+            sequence=self._sequence[channel],
+        )
+        return True
+
+    def _channel(self, key: str, kind: type) -> int:
+        channel = self._channels.get(key)
+        if channel is None:
+            schema = self._schemas.get(kind)
+            if schema is None:
+                name = f"swarm.{kind.__name__}"
+                schema = self._writer.register_schema(name, SCHEMA_ENCODING, schema_json(kind))
+                self._schemas[kind] = schema
+            channel = self._writer.register_channel(key, MESSAGE_ENCODING, schema)
+            self._channels[key] = channel
+        return channel
+
+    def close(self) -> None:
+        """Write the last chunk, the summary and the footer; close the file."""
+        self._writer.finish()
+        self._file.close()
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A recording, read back.
+
+    scenario: the resolved scenario of the recorded run.
+    metadata: the ``swarm.run`` record (run id, network, wire schema version, ...).
+    counts: topic -> messages read, for every channel.
+    frames: the complete frames (truth and every drone's sensors) 0, 1, ... up to the
+        first incomplete one.
+    closed: the file ends with its footer; False for a recorder that was killed.
+    """
+
+    path: Path
+    scenario: Scenario
+    metadata: dict[str, str]
+    counts: dict[str, int]
+    frames: tuple[FeedFrame, ...]
+    closed: bool
+
+
+def _records(f: IO[bytes], path: Path) -> Iterator[McapRecord]:
+    """Every record that is complete; stops quietly at a cut-off tail."""
+    started = False
+    try:
+        for record in StreamReader(f, validate_crcs=True).records:
+            started = True
+            yield record
+    except InvalidMagic:
+        if not started:
+            raise RecordingError(
+                f"{path}: not an MCAP file; give the recording.mcap of a run made with "
+                "`swarm run --record`"
+            ) from None
+    except _TRUNCATION_ERRORS as err:
+        if not started:
+            raise RecordingError(
+                f"{path}: not an MCAP file (empty or cut off before its header: {err!r})"
+            ) from None
+        log.warning("%s: cut off after the last complete record (%r)", path, err)
+
+
+def read_recording(path: Path) -> Recording:
+    """Read a recording, tolerating a cut-off tail. Raises :class:`RecordingError`."""
+    if not path.is_file():
+        raise RecordingError(
+            f"{path}: no such recording; give the recording.mcap of a run made with "
+            "`swarm run --record`"
+        )
+    schemas: dict[int, str] = {}
+    topics: dict[int, tuple[str, str]] = {}
+    scenario_yaml: bytes | None = None
+    metadata: dict[str, str] = {}
+    counts: Counter[str] = Counter()
+    decoded: dict[str, list[wire.Message]] = {"swarm.TruthMsg": [], "swarm.SensorsMsg": []}
+    closed = False
+    with path.open("rb") as f:
+        for rec in _records(f, path):
+            if isinstance(rec, Header) and rec.profile != PROFILE:
+                raise RecordingError(f"{path}: MCAP profile {rec.profile!r}, not a swarm one")
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec.name
+            elif isinstance(rec, Channel):
+                topics[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
+            elif isinstance(rec, Attachment) and rec.name == SCENARIO_ATTACHMENT:
+                scenario_yaml = rec.data
+            elif isinstance(rec, Metadata) and rec.name == METADATA_NAME:
+                metadata = dict(rec.metadata)
+            elif isinstance(rec, Message) and rec.channel_id in topics:
+                topic, schema = topics[rec.channel_id]
+                counts[topic] += 1
+                if schema in decoded:
+                    decoded[schema].append(_decode(rec.data, path, topic, metadata))
+            elif isinstance(rec, Footer):
+                closed = True
+    scenario = _scenario(scenario_yaml, path)
+    frames = _complete_frames(decoded, scenario.n_drones, path)
+    return Recording(path, scenario, metadata, dict(counts), frames, closed)
+
+
+def _decode(data: bytes, path: Path, topic: str, metadata: dict[str, str]) -> wire.Message:
+    try:
+        return wire.decode(data)
+    except MessageError as err:
+        version = metadata.get("wire_schema_version", "?")
+        raise RecordingError(
+            f"{path}: a message on {topic} does not decode ({err}); it was recorded with "
+            f"wire schema version {version}, this build reads {wire.SCHEMA_VERSION}"
+        ) from None
+
+
+def _scenario(data: bytes | None, path: Path) -> Scenario:
+    if data is None:
+        raise RecordingError(
+            f"{path}: no {SCENARIO_ATTACHMENT} attachment; not a recording written by "
+            "`swarm run --record` (or cut off before its first frame)"
+        )
+    try:
+        raw: Any = yaml.safe_load(data.decode("utf-8"))
+    except (UnicodeDecodeError, yaml.YAMLError) as err:
+        raise RecordingError(f"{path}: the recorded scenario is unreadable ({err})") from None
+    return scenario_from_dict(raw, origin=f"{path} ({SCENARIO_ATTACHMENT})")
+
+
+def _complete_frames(
+    decoded: dict[str, list[wire.Message]], n: int, path: Path
+) -> tuple[FeedFrame, ...]:
+    """Frames 0, 1, ... that have their truth and all n sensors, up to the first gap."""
+    truth = {m.frame: m for m in decoded["swarm.TruthMsg"] if isinstance(m, wire.TruthMsg)}
+    sensors: dict[int, dict[int, wire.SensorsMsg]] = {}
+    for m in decoded["swarm.SensorsMsg"]:
+        if isinstance(m, wire.SensorsMsg):
+            sensors.setdefault(m.frame, {})[m.drone] = m
+    frames: list[FeedFrame] = []
+    for k in range(len(truth)):
+        per_drone = sensors.get(k, {})
+        if k not in truth or any(i not in per_drone for i in range(n)):
+            log.warning("%s: frame %d is incomplete; replaying frames 0..%d", path, k, k - 1)
+            break
+        frames.append(FeedFrame(truth[k], tuple(per_drone[i] for i in range(n))))
+    return tuple(frames)
