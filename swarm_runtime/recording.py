@@ -36,7 +36,7 @@ import zstandard
 from mcap.exceptions import InvalidMagic, McapError
 from mcap.records import Attachment, Channel, Footer, Header, McapRecord, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType, IndexType, Writer
 
 from swarm_runtime import keys
 from swarm_runtime import messages as wire
@@ -51,6 +51,9 @@ MESSAGE_ENCODING = "msgpack"
 SCHEMA_ENCODING = "swarm-fields+json"
 SCENARIO_ATTACHMENT = "scenario.yaml"
 METADATA_NAME = "swarm.run"
+# Chunk, attachment and metadata indexes only: a chunk is one frame, so per-message
+# indexes inside it would only add bytes (a quarter of a forest-8 recording).
+INDEXES = IndexType.CHUNK | IndexType.ATTACHMENT | IndexType.METADATA
 # what a truncated tail raises while it is parsed: short reads, a cut zstd frame, a CRC
 _TRUNCATION_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError)
 
@@ -153,7 +156,7 @@ class McapRecorder:
         self.path = path
         self._ns_per_frame = 1e9 / scenario.rate_hz
         self._file: IO[bytes] = path.open("wb")
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD, index_types=INDEXES)
         self._writer.start(profile=PROFILE, library="swarm-runtime")
         now = time.time_ns()
         scenario_yaml = dump_scenario(scenario).encode()
