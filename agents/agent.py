@@ -188,7 +188,11 @@ class Agent:
         if not self.initialized:
             self._initialize()
         pvo = self.core.on_sensors(msg)
-        self.bus.put(keys.swarm(self.run, self.drone, keys.TOPIC_PVO), encode(pvo), keys.TOPIC_PVO)
+        self.bus.put(
+            keys.swarm(self.run, self.drone, keys.TOPIC_PVO),
+            encode(pvo, self.sc.network.encoding),
+            keys.TOPIC_PVO,
+        )
         self._phase = "pvo"
         self._deadline = time.monotonic() + self._wait_s(REALTIME_PVO_WAIT)
         future, self._future = self._future, []
@@ -224,7 +228,7 @@ class Agent:
 
     def _publish_state(self) -> None:
         key = keys.swarm(self.run, self.drone, keys.TOPIC_STATE)
-        self.bus.put(key, encode(self.core.state()), keys.TOPIC_STATE)
+        self.bus.put(key, encode(self.core.state(), self.sc.network.encoding), keys.TOPIC_STATE)
         self._send_state = False
 
     def _wait_s(self, realtime_fraction: float) -> float:
@@ -254,7 +258,7 @@ class Agent:
         if self._phase == "pvo":
             poses = self.core.front_end()
             key = keys.swarm(self.run, self.drone, keys.TOPIC_POSES)
-            self.bus.put(key, encode(poses), keys.TOPIC_POSES)
+            self.bus.put(key, encode(poses, self.sc.network.encoding), keys.TOPIC_POSES)
             self._phase = "poses"
             self._deadline = time.monotonic() + self._wait_s(REALTIME_POSES_WAIT)
             if force and self._complete(keys.TOPIC_POSES):

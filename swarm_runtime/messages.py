@@ -1,10 +1,27 @@
 """Wire schema: every message that crosses Zenoh, encoded with msgpack, versioned, validated.
 
-Each payload is a msgpack array ``[SCHEMA_VERSION, KIND, ...fields]``; numeric arrays
-travel as little-endian raw bytes (float32 for what agents share, float64 for the
-simulator's ground truth). :func:`decode` checks the size limit *before* unpacking, then
-the version, the kind, every size, every id range and that every number is finite, and
-raises :class:`MessageError` otherwise; subscribers drop and count such payloads.
+Each payload is a msgpack array ``[SCHEMA_VERSION, KIND, ...fields]``. :func:`decode`
+checks the size limit *before* unpacking, then the version, the kind, every size, every
+id range and that every number is finite, and raises :class:`MessageError` otherwise;
+subscribers drop and count such payloads.
+
+The agent-to-agent messages (PVO, poses, state: the communication load) come in three
+:class:`WireEncoding` s, told apart by the kind byte (message kind + 16 x encoding code):
+
+- ``float64``: every number as little-endian float64 (the reference);
+- ``float32``: the same fields as float32 (schema 1's layout);
+- ``compact`` (default): what the receivers use, in the number formats of
+  :mod:`swarm_runtime.quantization`. PVO: 6 x float16. Poses: target ids and the
+  ``observed`` flags as bit masks; positions and variances of the *observed* targets
+  only, since only those become factors at the receiver (``estimator.local.Share``); the
+  UWB range to every target. State: ids as a bit mask, the yaw of each rotation only
+  (decoded as the rotation vector [0, 0, yaw]), since the receiver levels the borrowed
+  view (``estimator.relocalize.level``), positions and variances. Lengths are 12-bit
+  fixed point with one step of 2**e mm per message, yaw int16 in 2**-13 rad, variances
+  uint8 log2 codes.
+
+The simulator feed, truth, telemetry and control have one layout each (float32/float64
+raw arrays as below). Numeric arrays always travel as little-endian raw bytes.
 
 Frames: ``pvo`` is the body-frame increment dT_i = inv(T_w_i(t-1)) T_w_i(t) as
 [rotation vector (3) rad, translation (3) m]; ``PosesMsg.t`` are t_i_j [m; sender's body
@@ -16,14 +33,18 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
+from functools import partial
 from typing import Any
 
 import msgpack
 import numpy as np
 
+from estimator.geometry import so3_exp
+from swarm_runtime import quantization as qz
 from swarm_runtime.errors import MessageError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: the wire encodings (kind + 16 x encoding code)
 MAX_PAYLOAD_BYTES = 64 * 1024
 MAX_DRONES = 64
 MAX_DETECTIONS = 256
@@ -36,9 +57,29 @@ KIND_TELEMETRY = 5
 KIND_CONTROL = 6
 KIND_STATE = 7
 
+F16 = np.dtype("<f2")
 F32 = np.dtype("<f4")
 F64 = np.dtype("<f8")
 I16 = np.dtype("<i2")
+U8 = np.dtype("u1")
+F16_MAX = float(np.finfo(np.float16).max)
+
+
+class WireEncoding(StrEnum):
+    """How the agent-to-agent messages (PVO, poses, state) carry their numbers."""
+
+    COMPACT = "compact"
+    FLOAT32 = "float32"
+    FLOAT64 = "float64"
+
+
+ENCODING_CODE = {WireEncoding.FLOAT32: 0, WireEncoding.FLOAT64: 1, WireEncoding.COMPACT: 2}
+_FLOAT_DTYPE: dict[WireEncoding, np.dtype] = {WireEncoding.FLOAT32: F32, WireEncoding.FLOAT64: F64}
+
+
+def kind_code(kind: int, encoding: WireEncoding) -> int:
+    """The kind byte of an agent-to-agent message kind in ``encoding``."""
+    return kind + 16 * ENCODING_CODE[encoding]
 
 
 @dataclass(frozen=True)
@@ -75,7 +116,11 @@ class PvoMsg:
 
 @dataclass(frozen=True)
 class PosesMsg:
-    """An agent's optimized relative positions with variances (agent -> agents)."""
+    """An agent's front-end relative positions with variances (agent -> agents).
+
+    Decoded from the compact encoding, ``t`` and ``var`` are NaN for the targets that
+    are not ``observed``: that encoding sends only what receivers turn into factors.
+    """
 
     frame: int
     drone: int
@@ -117,7 +162,10 @@ class ControlMsg:
 @dataclass(frozen=True)
 class StateMsg:
     """An agent's full relative poses, sent once a second and when a neighbour (re)joins,
-    so that a restarted or late agent can initialize without ground truth."""
+    so that a restarted or late agent can initialize without ground truth.
+
+    Decoded from the compact encoding, ``rotvec`` is [0, 0, yaw]: the yaw of each rotation.
+    """
 
     frame: int
     drone: int
@@ -139,9 +187,17 @@ def _pack(fields: list[Any]) -> bytes:
     return out
 
 
-def encode(msg: Message) -> bytes:
-    """Encode a message to its wire bytes."""
+def encode(msg: Message, encoding: WireEncoding = WireEncoding.COMPACT) -> bytes:
+    """Encode a message to its wire bytes.
+
+    ``encoding`` applies to :class:`PvoMsg`, :class:`PosesMsg` and :class:`StateMsg`; the
+    other messages have one layout. The compact encoding raises ValueError for target ids
+    that are not strictly increasing and for non-finite numbers it would have to send
+    (the float encodings send them, and receivers reject the message).
+    """
     v = SCHEMA_VERSION
+    if isinstance(msg, PvoMsg | PosesMsg | StateMsg):
+        return _pack([v, *_agent_fields(msg, encoding)])
     if isinstance(msg, SensorsMsg):
         return _pack(
             [
@@ -167,23 +223,6 @@ def encode(msg: Message) -> bytes:
                 [[int(x) for x in lab] for lab in msg.labels],
             ]
         )
-    if isinstance(msg, PvoMsg):
-        return _pack([v, KIND_PVO, msg.frame, msg.drone, _arr(msg.pvo, F32)])
-    if isinstance(msg, PosesMsg):
-        return _pack(
-            [
-                v,
-                KIND_POSES,
-                msg.frame,
-                msg.drone,
-                [int(i) for i in msg.ids],
-                _arr(msg.t, F32),
-                _arr(msg.var, F32),
-                np.packbits(np.asarray(msg.observed, dtype=bool)).tobytes(),
-                int(np.asarray(msg.observed).size),
-                _arr(msg.ranges_m, F32),
-            ]
-        )
     if isinstance(msg, TelemetryMsg):
         return _pack(
             [
@@ -203,22 +242,89 @@ def encode(msg: Message) -> bytes:
                 msg.deadline_misses,
             ]
         )
-    if isinstance(msg, StateMsg):
-        return _pack(
-            [
-                v,
-                KIND_STATE,
-                msg.frame,
-                msg.drone,
-                [int(i) for i in msg.ids],
-                _arr(msg.rotvec, F32),
-                _arr(msg.t, F32),
-                _arr(msg.var, F32),
-            ]
-        )
     if isinstance(msg, ControlMsg):
         return _pack([v, KIND_CONTROL, msg.command, msg.frame])
     raise TypeError(f"not a message: {type(msg).__name__}")
+
+
+def _agent_fields(msg: PvoMsg | PosesMsg | StateMsg, encoding: WireEncoding) -> list[Any]:
+    """[kind byte, frame, drone, ...] of an agent-to-agent message."""
+    base = KIND_PVO if isinstance(msg, PvoMsg) else KIND_POSES
+    base = KIND_STATE if isinstance(msg, StateMsg) else base
+    head: list[Any] = [kind_code(base, encoding), msg.frame, msg.drone]
+    if encoding is WireEncoding.COMPACT:
+        return head + _compact_fields(msg)
+    dt = _FLOAT_DTYPE[encoding]
+    if isinstance(msg, PvoMsg):
+        return [*head, _arr(msg.pvo, dt)]
+    ids = [int(i) for i in msg.ids]
+    if isinstance(msg, StateMsg):
+        return [*head, ids, _arr(msg.rotvec, dt), _arr(msg.t, dt), _arr(msg.var, dt)]
+    observed = np.asarray(msg.observed, dtype=bool)
+    return [
+        *head,
+        ids,
+        _arr(msg.t, dt),
+        _arr(msg.var, dt),
+        np.packbits(observed).tobytes(),
+        int(observed.size),
+        _arr(msg.ranges_m, dt),
+    ]
+
+
+def _finite(a: np.ndarray, name: str) -> np.ndarray:
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"compact encoding: {name} holds non-finite numbers")
+    return a
+
+
+def _increasing_ids(ids: np.ndarray) -> np.ndarray:
+    out = np.asarray(ids, dtype=np.int64).reshape(-1)
+    if out.size and (out[0] < 0 or out[-1] >= MAX_DRONES or np.any(np.diff(out) <= 0)):
+        raise ValueError(f"compact encoding: ids must be strictly increasing in [0, {MAX_DRONES})")
+    return out
+
+
+def _per_target(a: np.ndarray, k: int, fill: float, name: str) -> np.ndarray:
+    """A (K,) per-target field, or (K,) of ``fill`` where it is not given (size 0)."""
+    out = np.asarray(a, dtype=float).reshape(-1)
+    if out.size not in (0, k):
+        raise ValueError(f"{name} must have 0 or {k} entries, got {out.size}")
+    return out if out.size else np.full(k, fill)
+
+
+def _compact_fields(msg: PvoMsg | PosesMsg | StateMsg) -> list[Any]:
+    """The fields after [kind, frame, drone] in the compact encoding."""
+    if isinstance(msg, PvoMsg):
+        pvo = np.clip(_finite(np.asarray(msg.pvo, dtype=float), "pvo"), -F16_MAX, F16_MAX)
+        return [_arr(pvo, F16)]
+    ids = _increasing_ids(msg.ids)
+    k = ids.size
+    t = np.asarray(msg.t, dtype=float).reshape(k, 3)
+    var = np.asarray(msg.var, dtype=float).reshape(k)
+    if isinstance(msg, StateMsg):
+        R = so3_exp(_finite(np.asarray(msg.rotvec, dtype=float).reshape(k, 3), "rotvec"))
+        exp = qz.length_step_exp(_finite(t, "t"), np.zeros(0))
+        return [
+            qz.mask_of_ids(ids),
+            exp,
+            qz.angles_to_i16(np.arctan2(R[:, 1, 0], R[:, 0, 0])).tobytes(),
+            qz.pack_positions(t, qz.length_step_m(exp)),
+            qz.var_to_u8(_finite(var, "var")).tobytes(),
+        ]
+    observed = _per_target(msg.observed, k, 0.0, "observed").astype(bool)
+    ranges = _per_target(msg.ranges_m, k, -1.0, "ranges_m")
+    t_obs, var_obs = _finite(t[observed], "t"), _finite(var[observed], "var")
+    exp = qz.length_step_exp(t_obs, ranges[np.isfinite(ranges) & (ranges >= 0)])
+    step = qz.length_step_m(exp)
+    return [
+        qz.mask_of_ids(ids),
+        qz.mask_of_flags(observed),
+        exp,
+        qz.pack_positions(t_obs, step),
+        qz.var_to_u8(var_obs).tobytes(),
+        qz.pack_ranges(ranges, step),
+    ]
 
 
 def _int(x: Any, name: str, lo: int, hi: int) -> int:
@@ -314,35 +420,72 @@ def _decode_truth(f: list[Any]) -> TruthMsg:
     )
 
 
-def _decode_pvo(f: list[Any]) -> PvoMsg:
+def _frame_drone(f: list[Any]) -> tuple[int, int]:
+    return _int(f[2], "frame", 0, 2**31), _int(f[3], "drone", 0, MAX_DRONES - 1)
+
+
+def _decode_pvo(f: list[Any], dtype: np.dtype) -> PvoMsg:
     _expect(f, 5, "pvo")
-    return PvoMsg(
-        frame=_int(f[2], "frame", 0, 2**31),
-        drone=_int(f[3], "drone", 0, MAX_DRONES - 1),
-        pvo=_array(f[4], F32, (6,), "pvo").astype(float),
-    )
+    frame, drone = _frame_drone(f)
+    return PvoMsg(frame, drone, _array(f[4], dtype, (6,), "pvo").astype(float))
 
 
-def _decode_poses(f: list[Any]) -> PosesMsg:
+def _decode_poses(f: list[Any], dtype: np.dtype) -> PosesMsg:
     _expect(f, 10, "poses")
     ids = _ids(f[4], "ids", MAX_DRONES)
-    k = len(ids)
+    k, size = len(ids), dtype.itemsize
     n_obs = _int(f[8], "observed count", 0, k)
     if n_obs not in (0, k) or not isinstance(f[7], bytes) or len(f[7]) != (n_obs + 7) // 8:
         raise MessageError(f"observed must be a packed bit field of 0 or {k} flags")
     observed = np.unpackbits(np.frombuffer(f[7], dtype=np.uint8), count=n_obs).astype(bool)
-    if not isinstance(f[9], bytes) or len(f[9]) not in (0, 4 * k):
-        raise MessageError(f"ranges_m must be 0 or {k} float32 values")
-    ranges = _array(f[9], F32, (len(f[9]) // 4,), "ranges_m").astype(float)
+    if not isinstance(f[9], bytes) or len(f[9]) not in (0, size * k):
+        raise MessageError(f"ranges_m must be 0 or {k} {dtype.name} values")
+    ranges = _array(f[9], dtype, (len(f[9]) // size,), "ranges_m").astype(float)
     return PosesMsg(
-        frame=_int(f[2], "frame", 0, 2**31),
-        drone=_int(f[3], "drone", 0, MAX_DRONES - 1),
+        *_frame_drone(f),
         ids=ids,
-        t=_array(f[5], F32, (k, 3), "t").astype(float),
-        var=_array(f[6], F32, (k,), "var").astype(float),
+        t=_array(f[5], dtype, (k, 3), "t").astype(float),
+        var=_array(f[6], dtype, (k,), "var").astype(float),
         observed=observed,
         ranges_m=ranges,
     )
+
+
+def _mask_ids(x: Any) -> np.ndarray:
+    return qz.ids_of_mask(_int(x, "ids mask", 0, 2**MAX_DRONES - 1))
+
+
+def _step(x: Any) -> float:
+    return qz.length_step_m(_int(x, "step exponent", 0, qz.MAX_STEP_EXP))
+
+
+def _packed(b: Any, n: int, name: str, unpack: Callable[[bytes, int], np.ndarray]) -> np.ndarray:
+    """``n`` bit-packed length codes decoded by ``unpack``, or MessageError."""
+    if not isinstance(b, bytes) or len(b) != qz.packed_size(n):
+        raise MessageError(f"{name} must be {n} packed {qz.LENGTH_BITS}-bit codes")
+    try:
+        return unpack(b, n)
+    except ValueError as err:
+        raise MessageError(f"{name}: {err}") from None
+
+
+def _decode_pvo_compact(f: list[Any]) -> PvoMsg:
+    _expect(f, 5, "pvo")
+    frame, drone = _frame_drone(f)
+    return PvoMsg(frame, drone, _array(f[4], F16, (6,), "pvo").astype(float))
+
+
+def _decode_poses_compact(f: list[Any]) -> PosesMsg:
+    _expect(f, 10, "poses")
+    ids = _mask_ids(f[4])
+    k = ids.size
+    observed = qz.flags_of_mask(_int(f[5], "observed mask", 0, 2**k - 1), k)
+    step, m = _step(f[6]), int(observed.sum())
+    t, var = np.full((k, 3), np.nan), np.full(k, np.nan)
+    t[observed] = _packed(f[7], 3 * m, "t", partial(qz.unpack_positions, step=step)).reshape(m, 3)
+    var[observed] = qz.var_of_u8(_array(f[8], U8, (m,), "var"))
+    ranges = _packed(f[9], k, "ranges_m", partial(qz.unpack_ranges, step=step))
+    return PosesMsg(*_frame_drone(f), ids, t, var, observed, ranges)
 
 
 def _decode_telemetry(f: list[Any]) -> TelemetryMsg:
@@ -378,17 +521,31 @@ def _decode_telemetry(f: list[Any]) -> TelemetryMsg:
     )
 
 
-def _decode_state(f: list[Any]) -> StateMsg:
+def _decode_state(f: list[Any], dtype: np.dtype) -> StateMsg:
     _expect(f, 8, "state")
     ids = _ids(f[4], "ids", MAX_DRONES)
     k = len(ids)
     return StateMsg(
-        frame=_int(f[2], "frame", 0, 2**31),
-        drone=_int(f[3], "drone", 0, MAX_DRONES - 1),
+        *_frame_drone(f),
         ids=ids,
-        rotvec=_array(f[5], F32, (k, 3), "rotvec").astype(float),
-        t=_array(f[6], F32, (k, 3), "t").astype(float),
-        var=_array(f[7], F32, (k,), "var").astype(float),
+        rotvec=_array(f[5], dtype, (k, 3), "rotvec").astype(float),
+        t=_array(f[6], dtype, (k, 3), "t").astype(float),
+        var=_array(f[7], dtype, (k,), "var").astype(float),
+    )
+
+
+def _decode_state_compact(f: list[Any]) -> StateMsg:
+    _expect(f, 9, "state")
+    ids = _mask_ids(f[4])
+    k, step = ids.size, _step(f[5])
+    rotvec = np.zeros((k, 3))
+    rotvec[:, 2] = _array(f[6], I16, (k,), "yaw") * qz.ANGLE_STEP_RAD
+    return StateMsg(
+        *_frame_drone(f),
+        ids=ids,
+        rotvec=rotvec,
+        t=_packed(f[7], 3 * k, "t", partial(qz.unpack_positions, step=step)).reshape(k, 3),
+        var=qz.var_of_u8(_array(f[8], U8, (k,), "var")),
     )
 
 
@@ -402,11 +559,20 @@ def _decode_control(f: list[Any]) -> ControlMsg:
 _DECODERS: dict[int, Callable[[list[Any]], Message]] = {
     KIND_SENSORS: _decode_sensors,
     KIND_TRUTH: _decode_truth,
-    KIND_PVO: _decode_pvo,
-    KIND_POSES: _decode_poses,
     KIND_TELEMETRY: _decode_telemetry,
     KIND_CONTROL: _decode_control,
-    KIND_STATE: _decode_state,
+    kind_code(KIND_PVO, WireEncoding.COMPACT): _decode_pvo_compact,
+    kind_code(KIND_POSES, WireEncoding.COMPACT): _decode_poses_compact,
+    kind_code(KIND_STATE, WireEncoding.COMPACT): _decode_state_compact,
+}
+_DECODERS |= {
+    kind_code(kind, enc): partial(dec, dtype=dt)
+    for enc, dt in _FLOAT_DTYPE.items()
+    for kind, dec in (
+        (KIND_PVO, _decode_pvo),
+        (KIND_POSES, _decode_poses),
+        (KIND_STATE, _decode_state),
+    )
 }
 
 

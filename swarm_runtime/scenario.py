@@ -18,6 +18,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from swarm_runtime.errors import ScenarioError
+from swarm_runtime.messages import WireEncoding
 
 Probability = Annotated[float, Field(ge=0.0, le=1.0)]
 PositiveFloat = Annotated[float, Field(gt=0.0)]
@@ -214,6 +215,14 @@ class NetworkConfig(_Model):
     )
     lockstep_timeout_s: PositiveFloat = 10.0
     start_timeout_s: PositiveFloat = 60.0
+    encoding: WireEncoding = Field(
+        default=WireEncoding.COMPACT,
+        description=(
+            "wire encoding of the agent-to-agent messages (pvo, poses, state): compact "
+            "(quantized, only what receivers use; docs/architecture.md), float32, or float64 "
+            "(the reference)"
+        ),
+    )
 
 
 class LinkLossOverride(_Model):

@@ -1,4 +1,5 @@
-"""Wire schema: round trips, and every malformed payload raises MessageError (only)."""
+"""Wire schema: round trips in every encoding, and every malformed payload raises
+MessageError (only)."""
 
 from __future__ import annotations
 
@@ -14,11 +15,16 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from swarm_runtime import messages as m
+from swarm_runtime import quantization as qz
 from swarm_runtime.errors import MessageError, SwarmError
 from swarm_runtime.messages import (
+    KIND_POSES,
+    KIND_PVO,
+    KIND_STATE,
     MAX_DETECTIONS,
     MAX_DRONES,
     MAX_PAYLOAD_BYTES,
+    SCHEMA_VERSION,
     ControlMsg,
     Message,
     PosesMsg,
@@ -27,8 +33,10 @@ from swarm_runtime.messages import (
     StateMsg,
     TelemetryMsg,
     TruthMsg,
+    WireEncoding,
     decode,
     encode,
+    kind_code,
 )
 
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -109,7 +117,12 @@ def _samples() -> list[Message]:
 
 
 SAMPLES = _samples()
-PAYLOADS = [encode(s) for s in SAMPLES]
+AGENT_MESSAGES = (PvoMsg, PosesMsg, StateMsg)
+FLOAT32, FLOAT64, COMPACT = WireEncoding.FLOAT32, WireEncoding.FLOAT64, WireEncoding.COMPACT
+PAYLOADS = [encode(s) for s in SAMPLES]  # default: compact for the agent messages
+ALL_PAYLOADS = PAYLOADS + [
+    encode(s, e) for s in SAMPLES if isinstance(s, AGENT_MESSAGES) for e in (FLOAT32, FLOAT64)
+]
 
 
 def _assert_same(a: Message, b: Message) -> None:
@@ -130,8 +143,11 @@ def _f32(a: np.ndarray) -> np.ndarray:
     return np.asarray(a, dtype=np.float32).astype(float)
 
 
-def _as_wire(msg: Message) -> Message:
-    """What the receiver should see: float32 fields rounded, as the schema says."""
+def _as_wire(msg: Message, encoding: WireEncoding = FLOAT32) -> Message:
+    """What the receiver should see in a float encoding: float32 fields rounded, as the
+    schema says (float64 carries the agent messages exactly)."""
+    if encoding is FLOAT64 and isinstance(msg, AGENT_MESSAGES):
+        return msg
     if isinstance(msg, SensorsMsg):
         return SensorsMsg(
             msg.frame,
@@ -185,14 +201,15 @@ def _decode_or_message_error(payload: Any) -> None:
 # ---- round trips ---------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("encoding", [FLOAT32, FLOAT64])
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda s: type(s).__name__)
-def test_round_trip_of_every_message_type(msg: Message) -> None:
-    payload = encode(msg)
+def test_round_trip_of_every_message_type(msg: Message, encoding: WireEncoding) -> None:
+    payload = encode(msg, encoding)
     assert isinstance(payload, bytes) and len(payload) <= MAX_PAYLOAD_BYTES
-    _assert_same(decode(payload), _as_wire(msg))
-    _assert_same(decode(payload, expect=type(msg)), _as_wire(msg))
-    _assert_same(decode(bytearray(payload)), _as_wire(msg))
-    _assert_same(decode(memoryview(payload)), _as_wire(msg))
+    _assert_same(decode(payload), _as_wire(msg, encoding))
+    _assert_same(decode(payload, expect=type(msg)), _as_wire(msg, encoding))
+    _assert_same(decode(bytearray(payload)), _as_wire(msg, encoding))
+    _assert_same(decode(memoryview(payload)), _as_wire(msg, encoding))
 
 
 def test_decoded_arrays_have_the_documented_dtypes() -> None:
@@ -284,16 +301,16 @@ def _messages(draw: st.DrawFn) -> Message:
 
 
 @ROUND_TRIP
-@given(_messages())
-def test_round_trip_of_random_valid_messages(msg: Message) -> None:
-    _assert_same(decode(encode(msg)), _as_wire(msg))
+@given(_messages(), st.sampled_from([FLOAT32, FLOAT64]))
+def test_round_trip_of_random_valid_messages(msg: Message, encoding: WireEncoding) -> None:
+    _assert_same(decode(encode(msg, encoding)), _as_wire(msg, encoding))
 
 
 # ---- rejection -----------------------------------------------------------------------------
 
 
-def _fields(msg: Message) -> list[Any]:
-    out: list[Any] = msgpack.unpackb(encode(msg), raw=False)
+def _fields(msg: Message, encoding: WireEncoding = FLOAT32) -> list[Any]:
+    out: list[Any] = msgpack.unpackb(encode(msg, encoding), raw=False)
     return out
 
 
@@ -302,8 +319,8 @@ def _pack(fields: Any) -> bytes:
     return out
 
 
-def _with(msg: Message, index: int, value: Any) -> bytes:
-    f = _fields(msg)
+def _with(msg: Message, index: int, value: Any, encoding: WireEncoding = FLOAT32) -> bytes:
+    f = _fields(msg, encoding)
     f[index] = value
     return _pack(f)
 
@@ -318,7 +335,7 @@ def test_non_msgpack_bytes(payload: bytes) -> None:
         decode(payload)
 
 
-@pytest.mark.parametrize("payload", PAYLOADS, ids=lambda p: str(p[1]))
+@pytest.mark.parametrize("payload", ALL_PAYLOADS, ids=lambda p: str(p[1]))
 def test_truncated_and_extended_payloads(payload: bytes) -> None:
     for k in range(len(payload)):
         with pytest.raises(MessageError):
@@ -343,21 +360,22 @@ def test_payload_must_be_an_array_with_version_and_kind(payload: bytes) -> None:
         decode(payload)
 
 
-@pytest.mark.parametrize("version", [0, 2, -1, True, 1.0, "1", None, [1]])
+@pytest.mark.parametrize("version", [0, 1, 3, -1, True, 2.0, "2", None, [2]])
 def test_wrong_version(version: Any) -> None:
     with pytest.raises(MessageError, match="schema version"):
         decode(_with(SAMPLES[-1], 0, version))
 
 
-@pytest.mark.parametrize("kind", [0, 8, 99, -1, True, 6.0, "control", None, [6]])
+@pytest.mark.parametrize("kind", [0, 8, 17, 21, 40, 99, -1, True, 6.0, "control", None, [6]])
 def test_wrong_kind(kind: Any) -> None:
     with pytest.raises(MessageError, match="unknown message kind"):
         decode(_with(SAMPLES[-1], 1, kind))
 
 
+@pytest.mark.parametrize("encoding", list(WireEncoding))
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda s: type(s).__name__)
-def test_wrong_field_counts(msg: Message) -> None:
-    f = _fields(msg)
+def test_wrong_field_counts(msg: Message, encoding: WireEncoding) -> None:
+    f = _fields(msg, encoding)
     for bad in (f[:-1], [*f, 0], f[:2]):
         with pytest.raises(MessageError, match="fields, expected"):
             decode(_pack(bad))
@@ -473,6 +491,178 @@ def test_deep_nesting_is_a_message_error() -> None:
         decode(b"\x91" * 5000 + b"\x00")
 
 
+# ---- the compact encoding ------------------------------------------------------------------
+
+
+def _poses16(observed: np.ndarray, seed: int = 1) -> PosesMsg:
+    """Drone 3's poses of 15 targets in a 16-drone swarm (7 m ring: |t| < 15 m)."""
+    rng = np.random.default_rng(seed)
+    ids = np.array([j for j in range(16) if j != 3])
+    return PosesMsg(
+        frame=200,
+        drone=3,
+        ids=ids,
+        t=rng.uniform(-14.0, 14.0, (15, 3)),
+        var=rng.uniform(1e-4, 0.1, 15),
+        observed=observed,
+        ranges_m=np.where(rng.random(15) < 0.1, -1.0, rng.uniform(0.5, 25.0, 15)),
+    )
+
+
+def test_compact_poses_carry_observed_targets_within_the_quantization() -> None:
+    observed = np.arange(15) % 2 == 0
+    msg = _poses16(observed)
+    out = decode(encode(msg, COMPACT))
+    assert isinstance(out, PosesMsg)
+    np.testing.assert_array_equal(out.ids, msg.ids)
+    np.testing.assert_array_equal(out.observed, observed)
+    step = 8e-3  # 2**3 mm: the smallest step whose 2047 codes hold 14 m
+    assert _fields(msg, COMPACT)[6] == 3
+    np.testing.assert_allclose(out.t[observed], msg.t[observed], rtol=0, atol=step / 2)
+    np.testing.assert_allclose(out.var[observed], msg.var[observed], rtol=2 ** (1 / 16) - 1)
+    assert np.all(np.isnan(out.t[~observed])) and np.all(np.isnan(out.var[~observed]))
+    none = msg.ranges_m < 0
+    np.testing.assert_array_equal(out.ranges_m[none], -1.0)
+    np.testing.assert_allclose(out.ranges_m[~none], msg.ranges_m[~none], rtol=0, atol=step / 2)
+
+
+def test_compact_poses_take_under_a_third_of_float32() -> None:
+    msg = _poses16(np.arange(15) < 7)  # 7 of 15 observed, as in forest-16
+    compact, f32 = len(encode(msg, COMPACT)), len(encode(msg, FLOAT32))
+    assert compact <= 100 and compact < f32 / 3
+    pvo = SAMPLES[3]
+    assert len(encode(pvo, COMPACT)) <= 21 < len(encode(pvo, FLOAT32))
+
+
+def test_compact_poses_without_flags_or_ranges_mean_none_observed_and_no_ranges() -> None:
+    out = decode(encode(SAMPLES[4], COMPACT))
+    assert isinstance(out, PosesMsg)
+    np.testing.assert_array_equal(out.observed, [False, False])
+    np.testing.assert_array_equal(out.ranges_m, [-1.0, -1.0])
+    empty = decode(encode(SAMPLES[5], COMPACT))
+    assert isinstance(empty, PosesMsg) and empty.ids.size == 0 and empty.t.shape == (0, 3)
+
+
+def test_compact_step_grows_with_the_largest_length_instead_of_saturating() -> None:
+    msg = PosesMsg(
+        frame=1,
+        drone=0,
+        ids=np.array([1, 2]),
+        t=np.array([[40.0, -0.0123, 1.0], [-3.0, 2.0, 1.0]]),
+        var=np.ones(2),
+        observed=np.array([True, True]),
+        ranges_m=np.array([100.0, 3.0]),
+    )
+    assert _fields(msg, COMPACT)[6] == 5  # 32 mm steps: 4094 of them hold a 100 m range
+    out = decode(encode(msg, COMPACT))
+    assert isinstance(out, PosesMsg)
+    np.testing.assert_allclose(out.t, msg.t, rtol=0, atol=16e-3 + 1e-9)
+    np.testing.assert_allclose(out.ranges_m, msg.ranges_m, rtol=0, atol=16e-3 + 1e-9)
+
+
+def test_compact_saturation_rules() -> None:
+    far = PosesMsg(
+        frame=1,
+        drone=0,
+        ids=np.array([1, 2, 3]),
+        t=np.array([[5e6, 0.0, 0.0], [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]]),
+        var=np.array([0.0, 1e9, 1.0]),
+        observed=np.array([True, True, True]),
+        ranges_m=np.array([np.nan, np.inf, 1e9]),
+    )
+    out = decode(encode(far, COMPACT))
+    assert isinstance(out, PosesMsg)
+    step = qz.length_step_m(qz.MAX_STEP_EXP)
+    assert out.t[0, 0] == pytest.approx(qz.POSITION_MAX * step)  # 67 km: the largest
+    np.testing.assert_allclose(out.var, [2.0**-16, 2.0**15.875, 1.0])
+    np.testing.assert_allclose(out.ranges_m, [-1.0, -1.0, qz.RANGE_MAX * step])
+    pvo = decode(encode(PvoMsg(1, 0, np.array([1e6, -1e6, 0.0, 0.1, 0.0, 0.0])), COMPACT))
+    assert isinstance(pvo, PvoMsg)
+    np.testing.assert_allclose(pvo.pvo[:3], [65504.0, -65504.0, 0.0])
+    assert pvo.pvo[3] == pytest.approx(0.1, rel=2**-11)
+
+
+def test_compact_state_keeps_yaw_positions_and_variances() -> None:
+    from estimator.geometry import pose_from_rotvec
+    from estimator.relocalize import level
+
+    msg = SAMPLES[8]
+    assert isinstance(msg, StateMsg)
+    out = decode(encode(msg, COMPACT))
+    assert isinstance(out, StateMsg)
+    np.testing.assert_array_equal(out.ids, msg.ids)
+    np.testing.assert_array_equal(out.rotvec[:, :2], 0.0)
+    np.testing.assert_allclose(
+        level(pose_from_rotvec(out.rotvec, out.t)),
+        level(pose_from_rotvec(msg.rotvec, msg.t)),
+        atol=1e-3,
+    )
+    np.testing.assert_allclose(out.var, msg.var, rtol=2 ** (1 / 16) - 1)
+
+
+@pytest.mark.parametrize(
+    "msg",
+    [
+        PosesMsg(1, 0, np.array([2, 1]), np.zeros((2, 3)), np.ones(2)),
+        PosesMsg(1, 0, np.array([1, 1]), np.zeros((2, 3)), np.ones(2)),
+        PosesMsg(1, 0, np.array([64]), np.zeros((1, 3)), np.ones(1)),
+        PosesMsg(1, 0, np.array([1]), np.full((1, 3), np.nan), np.ones(1), np.array([True])),
+        PosesMsg(1, 0, np.array([1, 2]), np.zeros((2, 3)), np.ones(2), np.array([True])),
+        PvoMsg(1, 0, np.full(6, np.nan)),
+        StateMsg(1, 0, np.array([1]), np.zeros((1, 3)), np.zeros((1, 3)), np.array([np.inf])),
+    ],
+    ids=["unsorted", "duplicate", "id-64", "nan-t", "flags-length", "nan-pvo", "inf-var"],
+)
+def test_compact_encode_refuses_what_it_cannot_carry(msg: Message) -> None:
+    with pytest.raises(ValueError):
+        encode(msg, COMPACT)
+
+
+def test_every_encoding_has_its_own_kind_byte() -> None:
+    kinds = {_fields(s, e)[1] for s in SAMPLES[3:5] + SAMPLES[8:9] for e in WireEncoding}
+    assert len(kinds) == 9
+    # a float32 layout under the compact kind byte is rejected, not misread
+    f = _fields(SAMPLES[3], FLOAT32)
+    f[1] = kind_code(KIND_PVO, COMPACT)
+    with pytest.raises(MessageError, match="pvo"):
+        decode(_pack(f))
+
+
+def _compact_bad_cases() -> list[tuple[str, bytes]]:
+    pv, po, st_ = SAMPLES[3], SAMPLES[7], SAMPLES[8]
+    return [
+        ("ids-mask-negative", _with(po, 4, -1, COMPACT)),
+        ("ids-mask-int64-min", _with(po, 4, -(2**63), COMPACT)),
+        ("ids-mask-bytes", _with(po, 4, b"\x0d", COMPACT)),
+        ("observed-mask-beyond-k", _with(po, 5, 1 << 3, COMPACT)),
+        ("observed-mask-bool", _with(po, 5, True, COMPACT)),
+        ("step-16", _with(po, 6, 16, COMPACT)),
+        ("step-negative", _with(po, 6, -1, COMPACT)),
+        ("t-one-row-short", _with(po, 7, b"\x00" * 5, COMPACT)),
+        ("t-f32", _with(po, 7, np.zeros((2, 3), "<f4").tobytes(), COMPACT)),
+        ("var-length", _with(po, 8, b"\x00" * 3, COMPACT)),
+        ("ranges-length", _with(po, 9, b"\x00" * 4, COMPACT)),
+        ("ranges-padding-bit", _with(po, 9, b"\x00\x00\x00\x00\x80", COMPACT)),
+        ("ranges-list", _with(po, 9, [1, 2, 3], COMPACT)),
+        ("pvo-f16-inf", _with(pv, 4, np.r_[np.zeros(5), np.inf].astype("<f2").tobytes(), COMPACT)),
+        ("pvo-f16-nan", _with(pv, 4, np.full(6, np.nan, "<f2").tobytes(), COMPACT)),
+        ("pvo-f32-size", _with(pv, 4, np.zeros(6, "<f4").tobytes(), COMPACT)),
+        ("state-ids-mask-float", _with(st_, 4, 6.0, COMPACT)),
+        ("state-yaw-length", _with(st_, 6, b"\x00" * 12, COMPACT)),
+        ("state-t-length", _with(st_, 7, b"\x00" * 6, COMPACT)),
+        ("state-var-length", _with(st_, 8, b"\x00", COMPACT)),
+    ]
+
+
+COMPACT_BAD = _compact_bad_cases()
+
+
+@pytest.mark.parametrize("payload", [p for _, p in COMPACT_BAD], ids=[n for n, _ in COMPACT_BAD])
+def test_malformed_compact_fields_are_rejected(payload: bytes) -> None:
+    with pytest.raises(MessageError):
+        decode(payload)
+
+
 # ---- fuzz ----------------------------------------------------------------------------------
 
 
@@ -485,7 +675,7 @@ def test_fuzz_random_bytes(payload: bytes) -> None:
 @FUZZ
 @given(st.data())
 def test_fuzz_mutated_valid_payloads(data: st.DataObject) -> None:
-    buf = bytearray(data.draw(st.sampled_from(PAYLOADS)))
+    buf = bytearray(data.draw(st.sampled_from(ALL_PAYLOADS)))
     for _ in range(data.draw(st.integers(1, 6))):
         op = data.draw(st.sampled_from(["flip", "set", "insert", "delete", "truncate"]))
         if not buf:
@@ -508,7 +698,7 @@ _leaf = (
     st.none()
     | st.booleans()
     | st.integers(-(2**63), 2**64 - 1)
-    | st.sampled_from([-2, -1, 0, 1, 3, 6, 63, 64, 255, 256, 2**31, 2**62])
+    | st.sampled_from([-2, -1, 0, 1, 3, 6, 15, 16, 63, 64, 255, 256, 2**31, 2**62, 2**64 - 1])
     | st.floats()
     | st.text(max_size=6)
     | st.sampled_from(["end", "pvo"])
@@ -525,16 +715,21 @@ _values = st.recursive(
 )
 
 
+KINDS = [1, 2, 5, 6] + [
+    kind_code(k, e) for k in (KIND_PVO, KIND_POSES, KIND_STATE) for e in WireEncoding
+]
+
+
 @FUZZ
-@given(st.integers(1, 6), st.lists(_values, max_size=11))
+@given(st.sampled_from(KINDS), st.lists(_values, max_size=11))
 def test_fuzz_structured_fields(kind: int, fields: list[Any]) -> None:
-    _decode_or_message_error(_pack([1, kind, *fields]))
+    _decode_or_message_error(_pack([SCHEMA_VERSION, kind, *fields]))
 
 
 @FUZZ
 @given(st.data())
 def test_fuzz_one_field_of_a_valid_message(data: st.DataObject) -> None:
-    f = _fields(data.draw(st.sampled_from(SAMPLES)))
+    f = _fields(data.draw(st.sampled_from(SAMPLES)), data.draw(st.sampled_from(list(WireEncoding))))
     i = data.draw(st.integers(2, len(f) - 1))
     f[i] = data.draw(_values)
     _decode_or_message_error(_pack(f))

@@ -10,6 +10,7 @@ import yaml
 
 from estimator.matching import parse_matcher_spec
 from swarm_runtime.errors import ScenarioError, SwarmError
+from swarm_runtime.messages import WireEncoding
 from swarm_runtime.scenario import (
     Scenario,
     apply_overrides,
@@ -315,3 +316,12 @@ def test_dump_scenario_round_trip(tmp_path: Path, source: str) -> None:
     back = load_scenario(_write(tmp_path, text, "dumped.yaml"))
     assert back == s
     assert dump_scenario(back) == text
+
+
+def test_wire_encoding_defaults_to_compact_and_is_one_flag_away(tmp_path: Path) -> None:
+    assert Scenario().network.encoding is WireEncoding.COMPACT
+    s = load_scenario(_write(tmp_path, SMALL), ["network.encoding=float64"])
+    assert s.network.encoding is WireEncoding.FLOAT64
+    assert yaml.safe_load(dump_scenario(s))["network"]["encoding"] == "float64"
+    with pytest.raises(ScenarioError, match="network.encoding"):
+        load_scenario(_write(tmp_path, SMALL), ["network.encoding=float16"])
