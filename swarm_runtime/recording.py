@@ -180,14 +180,14 @@ class McapRecorder:
         self._sequence: Counter[int] = Counter()
         self._frame = -1
 
-    def write(self, key: str, payload: bytes, msg: wire.Message) -> bool:
+    def write(self, key: str, payload: bytes, msg: wire.Message) -> None:
         """Record ``payload`` (the wire bytes of ``msg``) on channel ``key``.
 
-        Flushes the previous frame's chunk when ``msg`` belongs to a later frame. Returns
-        False, recording nothing, for kinds without a schema (control messages).
+        Flushes the previous frame's chunk when ``msg`` belongs to a later frame. Kinds
+        without a schema (control messages) are not recorded.
         """
         if type(msg) not in FIELDS:
-            return False
+            return
         if msg.frame > self._frame:
             if self._frame >= 0:
                 self._writer.flush()
@@ -201,7 +201,6 @@ class McapRecorder:
             publish_time=time.time_ns(),
             sequence=self._sequence[channel],
         )
-        return True
 
     def _channel(self, key: str, kind: type) -> int:
         channel = self._channels.get(key)
