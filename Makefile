@@ -10,15 +10,15 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	# CPU build of torch pinned here (a loose torch requirement pulls a multi-GB CUDA build)
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[dev]'
+	$(BIN)/pip install --quiet -e '.[dev,evo]'
 	touch $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/swarm run scenarios/demo.yaml
 
 test: $(STAMP)
-	$(BIN)/ruff check swarm_runtime agents estimator tests
-	$(BIN)/ruff format --check swarm_runtime agents estimator tests
+	$(BIN)/ruff check swarm_runtime agents estimator tests benchmarks
+	$(BIN)/ruff format --check swarm_runtime agents estimator tests benchmarks
 	$(BIN)/mypy
 	$(BIN)/pytest -q
 

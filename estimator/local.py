@@ -227,7 +227,8 @@ class LocalEstimator:
         cov = bound_covariance(cov, _LO, _HI)
         ranges = np.asarray(inp.ranges_m, dtype=float)[o]
         if cfg.use_observations:
-            match = self.matcher.match(MatchInput(T[:, :3, 3], o, ranges, inp.bearings))
+            var_t = np.trace(cov[:, 3:, 3:], axis1=1, axis2=2) / 3.0
+            match = self.matcher.match(MatchInput(T[:, :3, 3], o, ranges, inp.bearings, var_t))
         else:
             match = _no_match(T)
         self._front = FrontEnd(o.copy(), T, cov, ranges, match)

@@ -369,8 +369,10 @@ def build_parser() -> argparse.ArgumentParser:
     mo.set_defaults(func=cmd_monitor)
 
     from swarm_runtime.security import add_certs_command
+    from swarm_runtime.training.cli import add_parser as add_train_command
 
     add_certs_command(sub)
+    add_train_command(sub)
     return p
 
 

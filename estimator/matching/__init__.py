@@ -74,5 +74,7 @@ def build_matcher(spec: MatcherSpec) -> Matcher:
             raise ValueError("simple matcher spec needs a threshold")
         return SimpleMatcher(spec.threshold)
     if spec.kind == "learned":
-        raise NotImplementedError("learned matcher not available yet")
+        from estimator.matching.learned import LearnedMatcher  # numpy only, no torch
+
+        return LearnedMatcher()
     raise ValueError(f"unknown matcher kind {spec.kind!r}")

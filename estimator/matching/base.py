@@ -18,12 +18,15 @@ class MatchInput:
     prior_ids: (P,) int drone ids of the neighbours.
     ranges_m: (P,) UWB range to each neighbour [m]; nan where no range this frame.
     bearings: (D, 3) anonymous unit detection bearings [-; observer body frame].
+    prior_var: (P,) isotropic prior position variance [m^2], or None when unknown (the
+        learned matcher uses it to widen its bearing gate; Simple Match ignores it).
     """
 
     prior_t: np.ndarray
     prior_ids: np.ndarray
     ranges_m: np.ndarray
     bearings: np.ndarray
+    prior_var: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         prior_t = np.asarray(self.prior_t, dtype=float).reshape(-1, 3)
@@ -40,6 +43,11 @@ class MatchInput:
         object.__setattr__(self, "prior_ids", prior_ids)
         object.__setattr__(self, "ranges_m", ranges)
         object.__setattr__(self, "bearings", bearings)
+        if self.prior_var is not None:
+            var = np.asarray(self.prior_var, dtype=float).reshape(-1)
+            if var.shape != (p,):
+                raise ValueError(f"prior_var {var.shape} must be ({p},) to match prior_t")
+            object.__setattr__(self, "prior_var", var)
 
     @property
     def n_priors(self) -> int:

@@ -246,6 +246,9 @@ def test_build_matcher() -> None:
         build_matcher(MatcherSpec("simple"))
 
 
-def test_build_learned_matcher_is_not_implemented_yet() -> None:
-    with pytest.raises(NotImplementedError):
-        build_matcher(parse_matcher_spec("learned"))
+def test_build_learned_matcher_loads_the_shipped_weights() -> None:
+    from estimator.matching.learned import LearnedMatcher, default_weights_path
+
+    m = build_matcher(parse_matcher_spec("learned"))
+    assert isinstance(m, LearnedMatcher) and m.name == "learned"
+    assert m.weights_path == default_weights_path() and m.weights_path.is_file()
