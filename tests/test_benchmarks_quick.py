@@ -27,3 +27,46 @@ def test_frame_benchmark_quick_runs_and_prints_every_stage() -> None:
         (n, s) for n in (4, 8) for s in ("predict", "pgo", "codec", "total")
     }
     assert all(float(x[2]) > 0 for x in lines)
+
+
+def _bench(args: list[str]) -> list[list[str]]:
+    """Run a benchmark; its table rows (lines whose first field is a drone count)."""
+    res = subprocess.run(
+        [sys.executable, *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert res.returncode == 0, res.stderr
+    return [x.split() for x in res.stdout.splitlines() if x.split() and x.split()[0].isdigit()]
+
+
+@pytest.mark.slow
+def test_comm_benchmark_quick_sizes_every_encoding_and_matches_its_formula(
+    tmp_path: Path,
+) -> None:
+    plot = tmp_path / "comm.png"
+    rows = _bench(["benchmarks/comm.py", "--quick", "--plot", str(plot)])
+    load = {(int(r[0]), r[1]): [float(x) for x in r[2:]] for r in rows if len(r) == 10}
+    assert set(load) == {(n, e) for n in (4, 8) for e in ("compact", "float32", "float64")}
+    for (n, _), (pvo, poses, state, pub, formula, router, peer, _obs) in load.items():
+        assert pub == pytest.approx(pvo + poses + state, abs=2)
+        assert formula == pytest.approx(pub, rel=0.03)
+        assert router == pytest.approx((n - 1) * pub, rel=0.01) and peer == router
+    for n in (4, 8):
+        assert load[(n, "compact")][3] < load[(n, "float32")][3] < load[(n, "float64")][3]
+    rpe = [r for r in rows if len(r) == 5]
+    assert [int(r[0]) for r in rpe] == [4, 8]
+    assert all(abs(float(r[4]) - 1.0) <= 0.05 for r in rpe)  # compact within 5% of float64
+    assert plot.stat().st_size > 1000
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+def test_swarm_benchmark_quick_observes_a_realtime_swarm() -> None:
+    rows = _bench(["benchmarks/swarm.py", "--quick"])
+    assert len(rows) == 1 and int(rows[0][0]) == 4
+    world_fps, agent_fps, cpu_s, rss = (float(rows[0][i]) for i in (1, 2, 7, 9))
+    assert world_fps > 0 and agent_fps > 0 and cpu_s > 0 and rss > 10

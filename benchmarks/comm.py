@@ -1,0 +1,270 @@
+"""Communication load per agent against drone count, for each wire encoding.
+
+    .venv/bin/python benchmarks/comm.py            # 4, 8, 16, 32 drones; plot runs/bench/comm.png
+    .venv/bin/python benchmarks/comm.py --quick    # 4 and 8 drones, a few frames (CI)
+
+Every drone runs the real agent code in one process (the offline driver's message flow:
+lockstep, no loss, the state every STATE_PERIOD_FRAMES frames). Every published message is
+sized in *every* encoding with the meter's rule (payload + key + 8 B; networked key, a
+6-character run id), so the encodings are compared on the same messages; the receivers
+decode one of them (``--decode``, compact by default), and the run's RPE is printed for
+compact, float32 and float64 decoding (up to 16 drones).
+
+Rates are per agent in steady state: mean bytes per message x messages per second (PVO and
+poses at the frame rate, the state at rate / STATE_PERIOD_FRAMES). Per agent i:
+
+- publication B_i: one copy of each message (what one broadcast would carry; the
+  ``tx_bytes_per_s`` of metrics.json);
+- unicast per subscriber, router: the router forwards every other agent's publications
+  to agent i, D_i = sum_{j != i} B_j ~ (N - 1) B; the router sends N (N - 1) B in all;
+- unicast, peer mesh: agent i's own link sends one copy per subscriber, (N - 1) B_i, and
+  receives D_i.
+
+The formula column predicts B from the layouts (:func:`payload_bytes`) and the measured
+number of observed targets per poses message.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from agents.agent import STATE_PERIOD_FRAMES  # noqa: E402
+from agents.core import AgentCore  # noqa: E402
+from estimator.metrics import rmse  # noqa: E402
+from swarm_runtime import keys  # noqa: E402
+from swarm_runtime.feed import sensor_messages, truth_message  # noqa: E402
+from swarm_runtime.messages import (  # noqa: E402
+    Message,
+    PosesMsg,
+    PvoMsg,
+    WireEncoding,
+    decode,
+    encode,
+)
+from swarm_runtime.metering import OVERHEAD_BYTES_PER_MSG, wire_bytes  # noqa: E402
+from swarm_runtime.recorder import true_relative  # noqa: E402
+from swarm_runtime.scenario import Scenario, scenario_from_dict  # noqa: E402
+from swarm_runtime.world import World  # noqa: E402
+
+RUN_ID = "c0ffee"  # a networked run id has 6 hex digits
+TOPICS = (keys.TOPIC_PVO, keys.TOPIC_POSES, keys.TOPIC_STATE)
+TARGET_BYTES_PER_S = 2000.0  # issue 7, target 4: publication per agent at 16 drones
+
+
+def scenario(n: int, frames: int) -> Scenario:
+    """The forest of benchmarks/frame.py, ``n`` drones, ``frames`` frames at 10 Hz."""
+    return scenario_from_dict(
+        {
+            "name": f"bench-{n}",
+            "seed": 11,
+            "duration_s": frames / 10.0,
+            "world": {"area_m": [70, 30, 3], "forest": {"count": 300, "clearance_m": 0.4}},
+            "formation": {"drones": n, "radius_m": 3.0 + 0.25 * n, "spin_rad_s": 0.02},
+            "sensors": {"camera": {"slots": max(8, n + 4)}},
+        }
+    )
+
+
+@dataclass
+class Run:
+    """What one benchmark run measured (N drones, receivers decoding ``decoded``)."""
+
+    n: int
+    rate_hz: float
+    decoded: WireEncoding
+    # (encoding, topic) -> wire bytes of every published message [B]
+    sizes: dict[tuple[WireEncoding, str], list[int]] = field(default_factory=dict)
+    per_agent: dict[WireEncoding, np.ndarray] = field(default_factory=dict)  # (N,) B [B]
+    observed: list[int] = field(default_factory=list)  # observed targets per poses message
+    errors: list[np.ndarray] = field(default_factory=list)  # RPE rows [m]
+
+    def topic_rate(self, enc: WireEncoding, topic: str) -> float:
+        """Steady-state bytes per second per agent on ``topic`` [B/s]."""
+        per_s = self.rate_hz / (STATE_PERIOD_FRAMES if topic == keys.TOPIC_STATE else 1)
+        return float(np.mean(self.sizes[(enc, topic)])) * per_s
+
+    def publication(self, enc: WireEncoding) -> float:
+        """Mean B over agents [B/s]."""
+        return sum(self.topic_rate(enc, t) for t in TOPICS)
+
+    def router_per_subscriber(self, enc: WireEncoding) -> float:
+        """Mean over agents of D_i = sum_{j != i} B_j [B/s]."""
+        b = self.per_agent[enc]
+        return float(np.mean(b.sum() - b))
+
+    def peer_uplink(self, enc: WireEncoding) -> float:
+        """Mean over agents of (N - 1) B_i [B/s]."""
+        return float((self.n - 1) * np.mean(self.per_agent[enc]))
+
+
+def _send(run: Run, msg: Message, topic: str, drone: int, frame_counts: np.ndarray) -> Message:
+    """Size ``msg`` in every encoding; return what the receivers decode."""
+    key = keys.swarm(RUN_ID, drone, topic)
+    for enc in WireEncoding:
+        nbytes = wire_bytes(key, len(encode(msg, enc)))
+        run.sizes.setdefault((enc, topic), []).append(nbytes)
+        if topic != keys.TOPIC_STATE:
+            frame_counts[list(WireEncoding).index(enc), drone] += nbytes
+    return decode(encode(msg, run.decoded))
+
+
+def run(n: int, frames: int, decoded: WireEncoding) -> Run:
+    """Fly ``frames`` frames of :func:`scenario` with ``n`` drones."""
+    sc = scenario(n, frames)
+    cores = [AgentCore(sc, i) for i in range(n)]
+    out = Run(n, sc.rate_hz, decoded)
+    totals = np.zeros((len(WireEncoding), n))  # per-frame topics, summed over the run [B]
+    for wf in World(sc).frames():
+        pvos = [
+            _send(out, c.on_sensors(m), keys.TOPIC_PVO, c.drone, totals)
+            for c, m in zip(cores, sensor_messages(wf), strict=True)
+        ]
+        for c in cores:
+            for p in pvos:
+                if isinstance(p, PvoMsg) and p.drone != c.drone:
+                    c.neighbours.on_pvo(p)
+        poses = []
+        for c in cores:
+            msg = c.front_end()
+            out.observed.append(int(np.count_nonzero(msg.observed)))
+            poses.append(_send(out, msg, keys.TOPIC_POSES, c.drone, totals))
+        for c in cores:
+            for p in poses:
+                if isinstance(p, PosesMsg) and p.drone != c.drone:
+                    c.neighbours.on_poses(p)
+        rel = true_relative(truth_message(wf).poses_w)
+        for c in cores:
+            est = c.estimate().estimate.t_i_j
+            others = np.arange(n) != c.drone
+            out.errors.append(np.linalg.norm(est[others] - rel[c.drone, others], axis=1))
+        if wf.frame % STATE_PERIOD_FRAMES == 0:
+            for c in cores:
+                _send(out, c.state(), keys.TOPIC_STATE, c.drone, totals)
+    for k, enc in enumerate(WireEncoding):
+        state = out.topic_rate(enc, keys.TOPIC_STATE)
+        out.per_agent[enc] = totals[k] / (frames / sc.rate_hz) + state
+    return out
+
+
+def _uint_width(bits: int) -> int:
+    """msgpack bytes of an unsigned int of ``bits`` bits."""
+    return 1 if bits <= 7 else 2 if bits <= 8 else 3 if bits <= 16 else 5 if bits <= 32 else 9
+
+
+def _bin(nbytes: int) -> int:
+    return nbytes + (2 if nbytes <= 255 else 3)
+
+
+def payload_bytes(n: int, observed: float, enc: WireEncoding, frame_width: int) -> dict[str, float]:
+    """The layouts' payload bytes per message: {topic: bytes} for N drones.
+
+    observed: mean observed targets per poses message; frame_width: msgpack bytes of the
+    frame number (1 below frame 128, 2 below 256, 3 below 65536).
+    """
+    k, m = n - 1, observed
+    head = 4 + frame_width  # array, version, kind, drone, frame
+    if enc is WireEncoding.COMPACT:
+        mask = _uint_width(n)
+        return {
+            keys.TOPIC_PVO: head + _bin(12),
+            keys.TOPIC_POSES: head + mask + _uint_width(k) + 1 + 6 + 4.5 * m + m + 1.5 * k,
+            keys.TOPIC_STATE: head + mask + 1 + _bin(2 * k) + _bin(math.ceil(4.5 * k)) + _bin(k),
+        }
+    d = 4 if enc is WireEncoding.FLOAT32 else 8
+    ids = (1 if k <= 15 else 3) + k
+    return {
+        keys.TOPIC_PVO: head + _bin(6 * d),
+        keys.TOPIC_POSES: head + ids + 2 * _bin(k * d) + _bin(3 * k * d) + _bin((k + 7) // 8) + 1,
+        keys.TOPIC_STATE: head + ids + 2 * _bin(3 * k * d) + _bin(k * d),
+    }
+
+
+def predicted(r: Run, enc: WireEncoding, frame_width: int = 1) -> float:
+    """The formula: B [B/s] = sum over topics of rate x (payload + key + 8), with the
+    mean key length over the drones (ids of one or two digits)."""
+    sizes = payload_bytes(r.n, float(np.mean(r.observed)), enc, frame_width)
+    out = 0.0
+    for topic, payload in sizes.items():
+        per_s = r.rate_hz / (STATE_PERIOD_FRAMES if topic == keys.TOPIC_STATE else 1)
+        key = float(np.mean([len(keys.swarm(RUN_ID, i, topic)) for i in range(r.n)]))
+        out += per_s * (payload + key + OVERHEAD_BYTES_PER_MSG)
+    return out
+
+
+def plot(runs: list[Run], path: Path) -> None:
+    """Publication (left) and router unicast per subscriber (right) against N, one line
+    per encoding, the formula as crosses (PNG)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    pub_ax, uni_ax = fig.subplots(1, 2)
+    ns = [r.n for r in runs]
+    for enc, colour in zip(WireEncoding, ("C0", "C1", "C2"), strict=True):
+        pub_ax.plot(ns, [r.publication(enc) for r in runs], "o-", color=colour, label=enc.value)
+        pub_ax.plot(ns, [predicted(r, enc) for r in runs], "x", color="k", ms=8)
+        uni_ax.plot(
+            ns, [r.router_per_subscriber(enc) for r in runs], "s-", color=colour, label=enc.value
+        )
+    pub_ax.axhline(TARGET_BYTES_PER_S, color="r", lw=0.8, ls="--", label="2.0 kB/s (16 drones)")
+    pub_ax.set(title="publication per agent (one copy; x: formula)", ylim=(0, None))
+    uni_ax.set(title="unicast per subscriber = (N - 1) x publication", yscale="log")
+    for ax in (pub_ax, uni_ax):
+        ax.set(xlabel="drones N", ylabel="B/s per agent, 10 Hz", xticks=ns)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true", help="4 and 8 drones, 10 frames (CI)")
+    p.add_argument("--plot", type=Path, default=Path("runs/bench/comm.png"))
+    args = p.parse_args()
+    sizes = (4, 8) if args.quick else (4, 8, 16, 32)
+    runs: list[Run] = []
+    rpe: dict[int, dict[WireEncoding, float]] = {}
+    for n in sizes:
+        frames = 10 if args.quick else (20 if n >= 32 else 40)
+        r = run(n, frames, WireEncoding.COMPACT)
+        runs.append(r)
+        rpe[n] = {WireEncoding.COMPACT: rmse(np.concatenate(r.errors))}
+        if n <= 16:
+            for enc in (WireEncoding.FLOAT32, WireEncoding.FLOAT64):
+                rpe[n][enc] = rmse(np.concatenate(run(n, frames, enc).errors))
+    print(
+        f"{'drones':>6} {'encoding':>8} {'pvo':>6} {'poses':>6} {'state':>6} {'pub B/s':>8}"
+        f" {'formula':>8} {'router/sub':>10} {'peer up':>8} {'observed':>8}"
+    )
+    for r in runs:
+        for enc in WireEncoding:
+            topic = [r.topic_rate(enc, t) for t in TOPICS]
+            print(
+                f"{r.n:>6} {enc.value:>8} {topic[0]:>6.0f} {topic[1]:>6.0f} {topic[2]:>6.0f}"
+                f" {r.publication(enc):>8.0f} {predicted(r, enc):>8.0f}"
+                f" {r.router_per_subscriber(enc):>10.0f} {r.peer_uplink(enc):>8.0f}"
+                f" {np.mean(r.observed):>8.2f}"
+            )
+    print(f"\n{'drones':>6} {'rpe compact':>11} {'float32':>8} {'float64':>8} {'ratio':>6}")
+    for n, v in rpe.items():
+        f32, f64 = v.get(WireEncoding.FLOAT32, math.nan), v.get(WireEncoding.FLOAT64, math.nan)
+        c = v[WireEncoding.COMPACT]
+        print(f"{n:>6} {c:>11.4f} {f32:>8.4f} {f64:>8.4f} {c / f64:>6.3f}")
+    plot(runs, args.plot)
+    print(f"\nplot: {args.plot}")
+
+
+if __name__ == "__main__":
+    main()
