@@ -8,7 +8,6 @@ expressed in frame a, so ``p_a = T_a_b @ p_b``.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 _SMALL_ANGLE = 1e-4  # [rad] below this, Taylor expansions are used
 
@@ -57,17 +56,46 @@ def so3_exp(phi: np.ndarray) -> np.ndarray:
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
-    """Logarithm map, robust at small angles and near pi (via scipy).
+    """Logarithm map, robust at small angles and near pi.
+
+    Through the unit quaternion (Shepperd's method: the largest of w, x, y, z is taken
+    from the diagonal, the others from the off-diagonal terms), then
+    phi = 2 atan2(|v|, w) v / |v|. Avoids importing scipy.spatial (0.3 s at agent start).
 
     R: (..., 3, 3) rotation matrix.
     Returns (..., 3) rotation vector [rad], angle in [0, pi].
     """
     R = np.asarray(R, dtype=float)
     lead = R.shape[:-2]
-    flat = R.reshape(-1, 3, 3)
-    if flat.shape[0] == 0:
+    m = R.reshape(-1, 3, 3)
+    if m.shape[0] == 0:
         return np.zeros(lead + (3,))
-    return Rotation.from_matrix(flat).as_rotvec().reshape(lead + (3,))
+    tr = np.trace(m, axis1=1, axis2=2)
+    diag = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    k = np.argmax(diag, axis=1)
+    q = np.empty((m.shape[0], 4))  # w, x, y, z
+    r = np.arange(m.shape[0])
+    # pivot on whichever of 4w^2, 4x^2, 4y^2, 4z^2 is largest
+    big = np.sqrt(np.maximum(1.0 + 2.0 * diag[r, k] - tr, 0.0)) / 2.0
+    d21, d02, d10 = m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]
+    s01, s02, s12 = m[:, 0, 1] + m[:, 1, 0], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 2] + m[:, 2, 1]
+    inv = 1.0 / (4.0 * big)
+    cases = [
+        np.stack([big, d21 * inv, d02 * inv, d10 * inv], 1),
+        np.stack([d21 * inv, big, s01 * inv, s02 * inv], 1),
+        np.stack([d02 * inv, s01 * inv, big, s12 * inv], 1),
+        np.stack([d10 * inv, s02 * inv, s12 * inv, big], 1),
+    ]
+    for c in range(4):
+        q[k == c] = cases[c][k == c]
+    q[q[:, 0] < 0] *= -1.0  # w >= 0: angle in [0, pi]
+    v = q[:, 1:]
+    n = np.linalg.norm(v, axis=1)
+    angle = 2.0 * np.arctan2(n, q[:, 0])
+    # angle / n -> 2 / w for small angles (series of 2 atan2(n, w) / n)
+    scale = np.where(n > 1e-12, angle / np.maximum(n, 1e-300), 2.0 / q[:, 0])
+    out: np.ndarray = (v * scale[:, None]).reshape(lead + (3,))
+    return out
 
 
 def right_jacobian(phi: np.ndarray) -> np.ndarray:

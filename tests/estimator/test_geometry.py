@@ -172,3 +172,18 @@ def test_unit_of_zero_vector_is_zero_without_warnings() -> None:
         out = unit(np.array([[0.0, 0.0, 0.0], [0.0, 3.0, 4.0]]))
     np.testing.assert_allclose(out, [[0, 0, 0], [0, 0.6, 0.8]])
     assert unit(np.zeros((0, 3))).shape == (0, 3)
+
+
+def test_so3_log_equals_scipy_everywhere_including_near_pi() -> None:
+    rng = np.random.default_rng(7)
+    axis = rng.normal(size=(2000, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    angle = np.concatenate([rng.uniform(0, np.pi, 1900), np.pi - rng.uniform(0, 1e-6, 100)])
+    phi = np.concatenate([axis * angle[:, None], [[0, 0, 0], [1e-10, 0, 0], [np.pi, 0, 0]]])
+    R = so3_exp(phi)
+    ours = so3_log(R)
+    np.testing.assert_allclose(so3_exp(ours), R, atol=1e-12)
+    ref = Rotation.from_matrix(R).as_rotvec()
+    same = np.linalg.norm(ours - ref, axis=1) < 1e-9
+    flipped = np.linalg.norm(ours + ref, axis=1) < 1e-9  # at pi, phi and -phi are one rotation
+    assert np.all(same | (flipped & (np.linalg.norm(ref, axis=1) > np.pi - 1e-5)))
