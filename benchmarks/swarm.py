@@ -16,9 +16,10 @@ launcher's children. Printed per size:
 - misses: agent-frames cut short because the next frame came (metrics.json
   ``reliability``), as a share of all agent-frames;
 - lag p50 / p99: the world's publication of a frame to an agent's telemetry of it [ms];
-- CPU per agent during the flight [s] and as a share of one core, peak RSS per agent
-  (mean / max) [MiB]; the same for the world process and the launcher (the Zenoh router
-  plus the recorder);
+- CPU per agent before the first frame (start-up: imports, session, waiting) and during
+  the flight [s], the flight's as a share of one core, peak RSS per agent (mean / max)
+  [MiB]; the flight CPU and peak RSS of the world process and of the launcher (the Zenoh
+  router plus the recorder);
 - RPE of the run (metrics.json).
 """
 
@@ -240,6 +241,7 @@ def report(r: Result) -> str:
     p50, p99 = np.percentile(lag, [50, 99]) if lag.size else (np.nan, np.nan)
     starts = {k: v.cpu_s for k, v in r.start.items()}
     cpu = np.array([a.cpu_s - starts.get(a.role, 0.0) for a in _agents(r.end)])
+    init = np.mean([a.cpu_s for a in _agents(r.start)])
     rss = np.array([a.peak_rss_mib for a in _agents(r.end)])
 
     def proc(role: str) -> str:
@@ -251,7 +253,7 @@ def report(r: Result) -> str:
     return (
         f"{r.n:>6} {tl.fps(tl.truth):>5.1f} {np.mean(agent_fps):>5.1f} {min(agent_fps):>5.1f}"
         f" {100 * misses / max(agent_frames, 1):>6.1f} {p50:>6.0f} {p99:>6.0f}"
-        f" {cpu.mean():>6.2f} {100 * cpu.mean() / r.flight_s:>5.0f}"
+        f" {init:>5.2f} {cpu.mean():>6.2f} {100 * cpu.mean() / r.flight_s:>5.0f}"
         f" {rss.mean():>5.0f} {rss.max():>5.0f} {proc('world')} {proc('launcher')}"
         f" {m['rpe_rmse_m']:>6.3f}"
     )
@@ -259,7 +261,7 @@ def report(r: Result) -> str:
 
 HEADER = (
     f"{'drones':>6} {'world':>5} {'agent':>5} {'min':>5} {'miss%':>6} {'lag50':>6} {'lag99':>6}"
-    f" {'cpu_s':>6} {'cpu%':>5} {'rss':>5} {'rssmx':>5} {'wcpu':>5} {'wrss':>5}"
+    f" {'init':>5} {'cpu_s':>6} {'cpu%':>5} {'rss':>5} {'rssmx':>5} {'wcpu':>5} {'wrss':>5}"
     f" {'lcpu':>5} {'lrss':>5} {'rpe':>6}"
 )
 
