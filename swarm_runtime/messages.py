@@ -30,6 +30,7 @@ frame]; bearings are unit vectors in the observer's body frame.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -43,6 +44,8 @@ import numpy as np
 from estimator.geometry import so3_exp
 from swarm_runtime import quantization as qz
 from swarm_runtime.errors import MessageError
+
+log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 2  # 2: the wire encodings (kind + 16 x encoding code)
 MAX_PAYLOAD_BYTES = 64 * 1024
@@ -191,9 +194,11 @@ def encode(msg: Message, encoding: WireEncoding = WireEncoding.COMPACT) -> bytes
     """Encode a message to its wire bytes.
 
     ``encoding`` applies to :class:`PvoMsg`, :class:`PosesMsg` and :class:`StateMsg`; the
-    other messages have one layout. The compact encoding raises ValueError for target ids
-    that are not strictly increasing and for non-finite numbers it would have to send
-    (the float encodings send them, and receivers reject the message).
+    other messages have one layout. The float encodings send non-finite numbers, and
+    receivers reject the message. Compact has no code for them: a non-finite PVO travels as
+    float16 NaN/inf (rejected the same way); a target with a non-finite position or
+    variance is sent as not observed (poses) or left out (state), with a warning. Compact
+    raises ValueError for target ids that are not strictly increasing in [0, 64).
     """
     v = SCHEMA_VERSION
     if isinstance(msg, PvoMsg | PosesMsg | StateMsg):
@@ -272,10 +277,21 @@ def _agent_fields(msg: PvoMsg | PosesMsg | StateMsg, encoding: WireEncoding) -> 
     ]
 
 
-def _finite(a: np.ndarray, name: str) -> np.ndarray:
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"compact encoding: {name} holds non-finite numbers")
-    return a
+def _finite_rows(msg: PosesMsg | StateMsg, *arrays: np.ndarray) -> np.ndarray:
+    """(K,) bool: targets whose rows in every (K, ...) array are finite (warns otherwise)."""
+    ok = np.ones(arrays[0].shape[0], dtype=bool)
+    for a in arrays:
+        ok &= np.isfinite(a).all(axis=tuple(range(1, a.ndim)))
+    if not ok.all():
+        log.warning(
+            "drone %d frame %d: %d target(s) with non-finite numbers left out of the compact "
+            "%s message",
+            msg.drone,
+            msg.frame,
+            int((~ok).sum()),
+            type(msg).__name__,
+        )
+    return ok
 
 
 def _increasing_ids(ids: np.ndarray) -> np.ndarray:
@@ -296,25 +312,28 @@ def _per_target(a: np.ndarray, k: int, fill: float, name: str) -> np.ndarray:
 def _compact_fields(msg: PvoMsg | PosesMsg | StateMsg) -> list[Any]:
     """The fields after [kind, frame, drone] in the compact encoding."""
     if isinstance(msg, PvoMsg):
-        pvo = np.clip(_finite(np.asarray(msg.pvo, dtype=float), "pvo"), -F16_MAX, F16_MAX)
-        return [_arr(pvo, F16)]
+        pvo = np.asarray(msg.pvo, dtype=float)
+        return [_arr(np.where(np.isfinite(pvo), np.clip(pvo, -F16_MAX, F16_MAX), pvo), F16)]
     ids = _increasing_ids(msg.ids)
     k = ids.size
     t = np.asarray(msg.t, dtype=float).reshape(k, 3)
     var = np.asarray(msg.var, dtype=float).reshape(k)
     if isinstance(msg, StateMsg):
-        R = so3_exp(_finite(np.asarray(msg.rotvec, dtype=float).reshape(k, 3), "rotvec"))
-        exp = qz.length_step_exp(_finite(t, "t"), np.zeros(0))
+        rotvec = np.asarray(msg.rotvec, dtype=float).reshape(k, 3)
+        ok = _finite_rows(msg, rotvec, t, var)
+        R = so3_exp(rotvec[ok])
+        exp = qz.length_step_exp(t[ok], np.zeros(0))
         return [
-            qz.mask_of_ids(ids),
+            qz.mask_of_ids(ids[ok]),
             exp,
             qz.angles_to_i16(np.arctan2(R[:, 1, 0], R[:, 0, 0])).tobytes(),
-            qz.pack_positions(t, qz.length_step_m(exp)),
-            qz.var_to_u8(_finite(var, "var")).tobytes(),
+            qz.pack_positions(t[ok], qz.length_step_m(exp)),
+            qz.var_to_u8(var[ok]).tobytes(),
         ]
     observed = _per_target(msg.observed, k, 0.0, "observed").astype(bool)
     ranges = _per_target(msg.ranges_m, k, -1.0, "ranges_m")
-    t_obs, var_obs = _finite(t[observed], "t"), _finite(var[observed], "var")
+    observed &= _finite_rows(msg, np.where(observed[:, None], t, 0.0), np.where(observed, var, 0.0))
+    t_obs, var_obs = t[observed], var[observed]
     exp = qz.length_step_exp(t_obs, ranges[np.isfinite(ranges) & (ranges >= 0)])
     step = qz.length_step_m(exp)
     return [

@@ -606,16 +606,41 @@ def test_compact_state_keeps_yaw_positions_and_variances() -> None:
         PosesMsg(1, 0, np.array([2, 1]), np.zeros((2, 3)), np.ones(2)),
         PosesMsg(1, 0, np.array([1, 1]), np.zeros((2, 3)), np.ones(2)),
         PosesMsg(1, 0, np.array([64]), np.zeros((1, 3)), np.ones(1)),
-        PosesMsg(1, 0, np.array([1]), np.full((1, 3), np.nan), np.ones(1), np.array([True])),
         PosesMsg(1, 0, np.array([1, 2]), np.zeros((2, 3)), np.ones(2), np.array([True])),
-        PvoMsg(1, 0, np.full(6, np.nan)),
-        StateMsg(1, 0, np.array([1]), np.zeros((1, 3)), np.zeros((1, 3)), np.array([np.inf])),
     ],
-    ids=["unsorted", "duplicate", "id-64", "nan-t", "flags-length", "nan-pvo", "inf-var"],
+    ids=["unsorted", "duplicate", "id-64", "flags-length"],
 )
-def test_compact_encode_refuses_what_it_cannot_carry(msg: Message) -> None:
+def test_compact_encode_refuses_ids_or_shapes_it_cannot_carry(msg: Message) -> None:
     with pytest.raises(ValueError):
         encode(msg, COMPACT)
+
+
+def test_compact_leaves_out_non_finite_numbers(caplog: pytest.LogCaptureFixture) -> None:
+    poses = PosesMsg(
+        frame=1,
+        drone=0,
+        ids=np.array([1, 2, 3]),
+        t=np.array([[np.nan, 0.0, 0.0], [1.0, 1.0, 1.0], [np.inf, 0.0, 0.0]]),
+        var=np.array([1.0, np.inf, 1.0]),
+        observed=np.array([True, True, False]),  # the unobserved inf is not sent anyway
+    )
+    out = decode(encode(poses, COMPACT))
+    assert isinstance(out, PosesMsg)
+    np.testing.assert_array_equal(out.observed, [False, False, False])
+    assert "2 target(s) with non-finite numbers" in caplog.text
+    state = StateMsg(
+        2,
+        0,
+        np.array([1, 2]),
+        np.zeros((2, 3)),
+        np.array([[1.0, 0, 0], [np.nan, 0, 0]]),
+        np.ones(2),
+    )
+    out_state = decode(encode(state, COMPACT))
+    assert isinstance(out_state, StateMsg)
+    np.testing.assert_array_equal(out_state.ids, [1])
+    with pytest.raises(MessageError, match="non-finite"):  # rejected on receipt, as float32
+        decode(encode(PvoMsg(1, 0, np.array([0.0, np.nan, np.inf, 0, 0, 0])), COMPACT))
 
 
 def test_every_encoding_has_its_own_kind_byte() -> None:
