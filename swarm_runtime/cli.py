@@ -8,6 +8,7 @@
     swarm world SCENARIO --connect tcp/HOST:PORT --run-id RUN
     swarm report RUN_DIR
     swarm feed RECORDING --connect tcp/HOST:PORT --run-id RUN
+    swarm bench paper [--out DIR] [--seeds N] [--quick] [--jobs N]
 
 Exit status: 0 success, 1 run failed, 2 bad input (scenario, arguments, run directory),
 3 network or launch failure, 130 interrupted. Errors are one clear message, no traceback.
@@ -368,11 +369,13 @@ def build_parser() -> argparse.ArgumentParser:
     mo.add_argument("--interval", type=float, default=1.0, help="seconds between tables")
     mo.set_defaults(func=cmd_monitor)
 
+    from swarm_runtime.bench.cli import add_parser as add_bench_command
     from swarm_runtime.security import add_certs_command
     from swarm_runtime.training.cli import add_parser as add_train_command
 
     add_certs_command(sub)
     add_train_command(sub)
+    add_bench_command(sub)
     return p
 
 
