@@ -68,8 +68,8 @@ class BenchResult:
 OnProgress = Callable[[str, int, int, float], None]
 
 
-def weights_info() -> tuple[Path, str, str]:
-    """(path, sha256, training command) of the installed learned-matcher weights."""
+def weights_info() -> tuple[str, str]:
+    """(sha256, training command from the model card) of the installed learned weights."""
     from estimator.matching.learned import default_weights_path
 
     path = default_weights_path()
@@ -82,7 +82,7 @@ def weights_info() -> tuple[Path, str, str]:
     command = (
         json.loads(card.read_text(encoding="utf-8")).get("command", "?") if card.is_file() else "?"
     )
-    return path, sha256_file(path), str(command)
+    return sha256_file(path), str(command)
 
 
 def _case_request(config: BenchConfig, sha: str) -> case_mod.CaseRequest:
@@ -109,21 +109,23 @@ def run_bench(config: BenchConfig, on_progress: OnProgress | None = None) -> Ben
     if not config.scenario_dir.is_dir():
         raise BenchError(f"scenario folder {config.scenario_dir} not found; pass --scenario-dir")
     t0 = time.perf_counter()
-    _, sha, command = weights_info()
+    sha, command = weights_info()
     jobs = build_jobs(config, sha)
     case_req = _case_request(config, sha)
     pending = [j for j in jobs if not j.is_done()]
     tasks = [Task(f"{j.scene.name}/{j.method.key}/{j.seed}", run_job, j, j.work) for j in pending]
     if not _cases_done(case_req):
-        work = float(case_req.scenario.n_frames * case_req.scenario.n_drones * 8)
-        tasks.append(Task("matching cases", case_mod.write_cases, case_req, work))
-    total, state = sum(t.work for t in tasks), [0, 0.0]
+        sc = case_req.scenario  # a PGO run plus three matchers per agent-frame
+        tasks.append(
+            Task("matching cases", case_mod.write_cases, case_req, sc.n_frames * sc.n_drones * 8.0)
+        )
+    total, finished, work_done = sum(t.work for t in tasks), 0, 0.0
 
     def on_done(task: Task, _result: object) -> None:
-        state[0] += 1
-        state[1] += task.work
+        nonlocal finished, work_done
+        finished, work_done = finished + 1, work_done + task.work
         if on_progress is not None:
-            on_progress(task.name, int(state[0]), len(tasks), state[1] / total)
+            on_progress(task.name, finished, len(tasks), work_done / total)
 
     if on_progress is not None:
         on_progress("", 0, len(tasks), 0.0 if tasks else 1.0)
