@@ -181,24 +181,36 @@ def _az_el(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _draw_case(ax: Any, case: MatchCase, fe: str) -> None:
     from matplotlib.patches import Circle
 
-    paz, pel = _az_el(case.prior_t)
-    daz, del_ = _az_el(case.bearings)
+    prior_az, prior_el = _az_el(case.prior_t)
+    det_az, det_el = _az_el(case.bearings)
     dist = np.linalg.norm(case.prior_t, axis=1)
     for k, j in enumerate(case.prior_ids):
-        ax.plot(paz[k], pel[k], "o", mfc="none", mec=_colour(int(j)), ms=9)
-        ax.annotate(str(j), (paz[k], pel[k]), fontsize=7, xytext=(4, 4), textcoords="offset points")
+        ax.plot(prior_az[k], prior_el[k], "o", mfc="none", mec=_colour(int(j)), ms=9)
+        ax.annotate(
+            str(j),
+            (prior_az[k], prior_el[k]),
+            fontsize=7,
+            xytext=(4, 4),
+            textcoords="offset points",
+        )
     for d, lab in enumerate(case.labels):
         if lab < 0:
-            ax.plot(daz[d], del_[d], "x", color="black", ms=7)
+            ax.plot(det_az[d], det_el[d], "x", color="black", ms=7)
         else:
-            ax.plot(daz[d], del_[d], "*", color=_colour(int(case.prior_ids[lab])), ms=9)
+            ax.plot(det_az[d], det_el[d], "*", color=_colour(int(case.prior_ids[lab])), ms=9)
     for k, d in enumerate(case.assignment[fe]):
         if d < 0:
             continue
         ok = case.labels[d] == k
-        ax.plot([paz[k], daz[d]], [pel[k], del_[d]], "-", color="green" if ok else "red", lw=1.5)
+        ax.plot(
+            [prior_az[k], det_az[d]],
+            [prior_el[k], det_el[d]],
+            "-",
+            color="green" if ok else "red",
+            lw=1.5,
+        )
         radius = math.degrees(math.sqrt(float(case.variance[fe][k])) / max(float(dist[k]), 0.1))
-        ax.add_patch(Circle((daz[d], del_[d]), min(radius, 30.0), color="magenta", alpha=0.2))
+        ax.add_patch(Circle((det_az[d], det_el[d]), min(radius, 30.0), color="magenta", alpha=0.2))
     ax.set_xlim(-100.0, 100.0)
     ax.set_ylim(-45.0, 45.0)
     ax.set_aspect("equal")
