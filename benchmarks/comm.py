@@ -7,8 +7,8 @@ Every drone runs the real agent code in one process (the offline driver's messag
 lockstep, no loss, the state every STATE_PERIOD_FRAMES frames). Every published message is
 sized in *every* encoding with the meter's rule (payload + key + 8 B; networked key, a
 6-character run id), so the encodings are compared on the same messages; the receivers
-decode one of them (``--decode``, compact by default), and the run's RPE is printed for
-compact, float32 and float64 decoding (up to 16 drones).
+decode compact. Up to 16 drones, two more runs whose receivers decode float32 and float64
+give the RPE of each encoding.
 
 Rates are per agent in steady state: mean bytes per message x messages per second (PVO and
 poses at the frame rate, the state at rate / STATE_PERIOD_FRAMES). Per agent i:
