@@ -79,7 +79,7 @@ def initial_state(scenario: Scenario, drone: int) -> tuple[np.ndarray, np.ndarra
 
 
 def make_matcher(scenario: Scenario) -> Matcher:
-    return build_matcher(parse_matcher_spec(scenario.matcher))
+    return build_matcher(parse_matcher_spec(scenario.matcher), scenario.estimator.learned_weights)
 
 
 @dataclass(frozen=True)

@@ -195,6 +195,17 @@ class EstimatorSettings(_Model):
         default=0.1, description="noise of the take-off plan the agents start from [m per axis]"
     )
     stale_after_frames: Annotated[int, Field(ge=1)] = 10
+    learned_weights: str | None = Field(
+        default=None,
+        description="weights file (.npz from swarm train) of matcher learned; default: shipped",
+    )
+
+    @field_validator("learned_weights")
+    @classmethod
+    def _weights_exist(cls, v: str | None) -> str | None:
+        if v is not None and not Path(v).is_file():
+            raise ValueError(f"no such weights file {v!r} (give the learned-v1.npz of swarm train)")
+        return v
 
 
 class NetworkConfig(_Model):

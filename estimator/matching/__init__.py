@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 from estimator.matching.base import (
@@ -65,8 +66,9 @@ def parse_matcher_spec(spec: str) -> MatcherSpec:
     raise ValueError(f"unknown matcher spec {spec!r}; accepted: {_ACCEPTED}")
 
 
-def build_matcher(spec: MatcherSpec) -> Matcher:
-    """Instantiate the matcher described by ``spec``."""
+def build_matcher(spec: MatcherSpec, weights: str | None = None) -> Matcher:
+    """Instantiate the matcher described by ``spec``; ``weights``: a weights file for
+    "learned" (default: the shipped weights)."""
     if spec.kind == "none":
         return NullMatcher()
     if spec.kind == "simple":
@@ -76,5 +78,5 @@ def build_matcher(spec: MatcherSpec) -> Matcher:
     if spec.kind == "learned":
         from estimator.matching.learned import LearnedMatcher  # numpy only, no torch
 
-        return LearnedMatcher()
+        return LearnedMatcher(Path(weights) if weights else None)
     raise ValueError(f"unknown matcher kind {spec.kind!r}")
