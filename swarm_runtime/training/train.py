@@ -214,6 +214,7 @@ class Trainer:
             self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
         )
         self.history: list[dict[str, Any]] = []
+        self.calibration: dict[str, float] = {}
         self.done: set[tuple[str, int]] = set()
         self.rng = np.random.default_rng(cfg.seed)
         self.t_start = time.perf_counter()
@@ -233,6 +234,7 @@ class Trainer:
             "torch_rng": torch.get_rng_state(),
             "config": self.cfg.to_dict(),
             "elapsed_s": self.elapsed(),
+            "calibration": self.calibration,
         }
         tmp = self._ckpt().with_suffix(".tmp")
         torch.save(state, tmp)
@@ -255,6 +257,7 @@ class Trainer:
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
         self.elapsed_before = float(state["elapsed_s"])
+        self.calibration = dict(state.get("calibration", {}))
         return True
 
     def elapsed(self) -> float:
@@ -280,7 +283,8 @@ class Trainer:
     def finetune_data(self) -> tuple[list[Sample], list[Sample]]:
         c = self.cfg
         weights = self.out / "checkpoints" / "stage1.npz"
-        save_weights(weights, export_weights(self.net), c.net.to_dict())
+        if not (self.out / "data" / "finetune-train.pkl").is_file():
+            save_weights(weights, export_weights(self.net), c.net.to_dict())
         scenes = training_scenes(c.finetune_scenes, c.scene_duration_s, start=500)
         val_scenes = training_scenes(max(1, c.val_scenes // 2), c.scene_duration_s, start=900)
 
@@ -380,7 +384,30 @@ class Trainer:
             k = min(len(train), len(ft))
             mix = ft + [train[int(i)] for i in self.rng.permutation(len(train))[:k]]
             self.run_stage("finetune", mix, val_ft, c.epochs_finetune)
+        self.calibrate(val_ft or val)
         return self.export(val, val_ft)
+
+    @torch.no_grad()
+    def calibrate(self, val: list[Sample]) -> None:
+        """Scale the predicted variances so that their mean e^T S^-1 e / 3 over the
+        validation split's correct matches is 1 (temperature scaling, once).
+
+        The ML loss alone would calibrate them, but the pose loss through the PGO pulls
+        them up (measured: about 0.37 on the paper-prior validation split after stage 1).
+        The factor is folded into the covariance head's last bias.
+        """
+        if ("calibrate", 0) in self.done:
+            return
+        before = evaluate(self.net, val)["nees_mean_correct"]
+        if np.isfinite(before) and before > 0:
+            head = self.net.cov_head[-1]
+            assert isinstance(head, torch.nn.Linear)
+            head.bias.add_(float(np.log(before)))
+        after = evaluate(self.net, val)["nees_mean_correct"]
+        self.calibration = {"nees_before": before, "nees_after": after, "factor": before}
+        self._note(f"variance calibration on validation: NEES {before:.3f} -> {after:.3f}")
+        self.done.add(("calibrate", 0))
+        self.save()
 
     def export(self, val: list[Sample], val_ft: list[Sample]) -> dict[str, Any]:
         c = self.cfg
@@ -401,6 +428,7 @@ class Trainer:
             "weights_bytes": path.stat().st_size,
             "training_time_s": round(self.elapsed(), 1),
             "machine": f"{platform.machine()}, {c.threads} torch threads",
+            "variance_calibration": self.calibration,
             "validation_paper_priors": evaluate(self.net, val),
             "validation_test_time_priors": evaluate(self.net, val_ft) if val_ft else None,
             "torch": torch.__version__,
