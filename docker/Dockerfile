@@ -27,7 +27,8 @@ RUN pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
 
 WORKDIR /app
 COPY . /app
-# The package itself (runtime dependencies only; the dev extra is test tooling).
+# The package itself, runtime dependencies only. The dev and evo extras, which the Makefile
+# also installs, are test tooling (evo cross-checks our RPE in the TUM export test).
 RUN pip install /app
 
 # Unprivileged runtime user. /app and /opt/venv stay root-owned (read-only to it);

@@ -6,8 +6,10 @@ The image is never built here, so these tests pin what can be checked without it
   with the real CLI parser, ``swarm_runtime.cli.build_parser()``, as it is at test time;
 - the services agree with each other (router endpoint, run id, scenario) and with the
   scenario (one agent per drone, ids in range), and the TLS override covers them all;
-- the Dockerfile installs what the Makefile installs (the same pinned CPU torch, then the
-  package), runs as a non-root user, has a HEALTHCHECK and ENTRYPOINT ["swarm"];
+- the Dockerfile installs what the Makefile installs for running (the same pinned CPU
+  torch, then the package and its runtime extras; not the test-only extras of
+  :data:`TEST_EXTRAS`, which the package must not import), runs as a non-root user, has a
+  HEALTHCHECK and ENTRYPOINT ["swarm"];
 - the root .dockerignore (the build context is the repository root) keeps out local
   environments, run output and certificates, and keeps in what the build needs.
 
@@ -47,6 +49,10 @@ BASE_COMPOSE = DOCKER / "compose.yaml"
 OVERRIDES = sorted(DOCKER.glob("compose.*.yaml"))
 ENDPOINT = re.compile(r"^(?P<proto>tcp|tls|udp|quic)/(?P<host>[^:/]+):(?P<port>\d+)$")
 CLIENT_COMMANDS = {"world", "agent", "monitor"}
+# extras the Makefile installs for the test suite only, which the image (it runs drones)
+# leaves out: dev (pytest, ruff, mypy, ...) and evo (tests/swarm_runtime/test_tum.py
+# cross-checks our RPE with it)
+TEST_EXTRAS = frozenset({"dev", "evo"})
 
 
 # --------------------------------------------------------------------------- compose
@@ -433,10 +439,33 @@ def test_dockerfile_installs_what_the_makefile_installs() -> None:
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
     declared = set(pyproject["project"].get("optional-dependencies", {}))
     assert docker_pkg[2] <= declared, f"undeclared extras {docker_pkg[2] - declared}"
-    runtime_extras = make_pkg[2] - {"dev"}  # dev is test tooling, not needed at run time
+    runtime_extras = make_pkg[2] - TEST_EXTRAS  # test tooling is not needed at run time
     assert runtime_extras <= docker_pkg[2], (
-        f"the Makefile installs extras {sorted(runtime_extras)} the image lacks"
+        f"the Makefile installs extras {sorted(runtime_extras - docker_pkg[2])} the image "
+        "lacks; if one is test tooling only, add it to TEST_EXTRAS"
     )
+
+
+def test_test_extras_are_not_used_by_the_package() -> None:
+    """What the image leaves out as test tooling is declared, and no package module imports
+    it, not even as an optional (guarded) import: such an extra would be a runtime one."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    extras = project.get("optional-dependencies", {})
+    undeclared = TEST_EXTRAS - set(extras)
+    assert not undeclared, f"test extras {sorted(undeclared)} are not in pyproject.toml"
+    modules_of: dict[str, set[str]] = {}
+    for module, dists in importlib.metadata.packages_distributions().items():
+        for dist in dists:
+            modules_of.setdefault(_norm(dist), set()).add(module)
+    imported = _third_party_imports(guarded=True)
+    used = []
+    for extra in sorted(TEST_EXTRAS):
+        for spec in extras[extra]:
+            dist = _norm(Requirement(spec).name)
+            for module in sorted(modules_of.get(dist, {dist.replace("-", "_")})):
+                if module in imported:
+                    used.append(f"  {extra}: {module} imported by {sorted(imported[module])}")
+    assert not used, "test-only extras that the package imports:\n" + "\n".join(used)
 
 
 def test_dockerfile_runtime_settings() -> None:
@@ -481,8 +510,9 @@ def _guarded(node: ast.AST, parents: dict[ast.AST, ast.AST]) -> bool:
     return False
 
 
-def _third_party_imports() -> dict[str, set[str]]:
-    """Top-level module name -> files of the package that import it (unguarded)."""
+def _third_party_imports(guarded: bool = False) -> dict[str, set[str]]:
+    """Top-level module name -> files of the package that import it (unguarded imports
+    only, unless ``guarded``)."""
     found: dict[str, set[str]] = {}
     for pkg in FIRST_PARTY:
         for path in sorted((ROOT / pkg).rglob("*.py")):
@@ -499,7 +529,7 @@ def _third_party_imports() -> dict[str, set[str]]:
                     top = name.split(".")[0]
                     if top in sys.stdlib_module_names or top in FIRST_PARTY:
                         continue
-                    if not _guarded(node, parents):
+                    if guarded or not _guarded(node, parents):
                         found.setdefault(top, set()).add(str(path.relative_to(ROOT)))
     return found
 
