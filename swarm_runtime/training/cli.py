@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from estimator.matching.learned import default_weights_path
@@ -81,10 +82,17 @@ def cmd_train(args: argparse.Namespace) -> int:
         "frame_stride",
     ):
         if getattr(cfg, name) < 1:
-            print(f"swarm train: --{name.replace('_', '-')} must be >= 1, got {getattr(cfg, name)}")
+            print(
+                f"error: swarm train: --{name.replace('_', '-')} must be >= 1, "
+                f"got {getattr(cfg, name)}",
+                file=sys.stderr,
+            )
             return 2
     if not cfg.scene_duration_s >= 1.0:
-        print(f"swarm train: --scene-duration-s must be >= 1, got {cfg.scene_duration_s}")
+        print(
+            f"error: swarm train: --scene-duration-s must be >= 1, got {cfg.scene_duration_s}",
+            file=sys.stderr,
+        )
         return 2
     progress = Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()
@@ -95,7 +103,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             if trainer.resume():
                 progress.console.print(f"resumed from {args.out / 'checkpoints' / 'last.pt'}")
         except ValueError as exc:
-            print(f"swarm train: {exc}")
+            print(f"error: swarm train: {exc}", file=sys.stderr)
             return 2
         card = trainer.train()
     v = card["validation_test_time_priors"] or card["validation_paper_priors"]

@@ -104,7 +104,5 @@ def test_swarm_train_cli_writes_weights_card_plot_and_resumes(tmp_path: Path) ->
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert again.returncode == 0 and "resumed" in again.stdout
     assert len(json.loads((out / "history.json").read_text())) == 3  # nothing retrained
-    bad = subprocess.run(
-        [*cmd[:4], str(out), "--batch-size", "0"], capture_output=True, text=True, cwd=ROOT
-    )
-    assert bad.returncode == 2 and "--batch-size must be >= 1" in bad.stdout
+    bad = subprocess.run([*cmd[:6], "--batch-size", "0"], capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode == 2 and "--batch-size must be >= 1" in bad.stderr
