@@ -1,7 +1,9 @@
 """Several hosts as network namespaces joined by a bridge: router and world on one host,
-five agents over three others, realtime over TCP. Asserts that every agent estimated
-every frame, and compares the bytes our meter reports per host with the TCP payload
-bytes the kernel counted for that host's sockets (``ss -tin``): within 15%.
+five agents over three others, realtime over TCP, once per wire encoding (compact and
+float32). Asserts that every agent estimated every frame, and compares the bytes our
+meter reports per host with the TCP payload bytes the kernel counted for that host's
+sockets (``ss -tin``): within 15%, per direction. It also prints the per-message
+overheads the kernel's counts imply (the constants of ``swarm_runtime.metering``).
 Needs root (ip netns); skipped with the reason otherwise. Namespaces are always removed.
 """
 
@@ -21,6 +23,8 @@ from pathlib import Path
 
 import pytest
 
+from swarm_runtime.metering import RX_OVERHEAD_BYTES_PER_MSG, TX_OVERHEAD_BYTES_PER_MSG
+
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.netns, pytest.mark.multiprocess, pytest.mark.slow]
 SCENARIO = """
@@ -30,6 +34,7 @@ duration_s: 10
 mode: realtime
 formation: {drones: 5, radius_m: 4.0}
 trajectory: {start_m: [-10, 0], length_m: 20}
+network: {encoding: %s}
 """
 AGENT_HOST = {0: 1, 1: 1, 2: 2, 3: 2, 4: 3}  # drone -> host index (host 0: router, world)
 # SWARM_NETNS_SCENARIO=scenarios/forest-8.yaml runs a shipped scenario instead (in realtime,
@@ -125,18 +130,23 @@ def _iface_bytes(ns: str) -> tuple[int, int]:
     return tx, rx
 
 
-def test_four_hosts_realtime_bytes_match_the_kernel(hosts: list[str], tmp_path: Path) -> None:
+@pytest.mark.parametrize("encoding", ["compact", "float32"])
+def test_four_hosts_realtime_bytes_match_the_kernel(
+    hosts: list[str], tmp_path: Path, encoding: str
+) -> None:
     sc = tmp_path / "scenario.yaml"
     agent_host = AGENT_HOST
     if SCENARIO_FILE:
         from swarm_runtime.scenario import dump_scenario, load_scenario
 
-        loaded = load_scenario(ROOT / SCENARIO_FILE, ["mode=realtime"])
+        loaded = load_scenario(
+            ROOT / SCENARIO_FILE, ["mode=realtime", f"network.encoding={encoding}"]
+        )
         sc.write_text(dump_scenario(loaded))
         agent_host = {d: 1 + d * 3 // loaded.n_drones for d in range(loaded.n_drones)}
         n_frames = loaded.n_frames
     else:
-        sc.write_text(SCENARIO)
+        sc.write_text(SCENARIO % encoding)
         n_frames = 100
     router_ep = "tcp/10.77.0.1:7447"
     py = [sys.executable, "-m"]
@@ -206,26 +216,32 @@ def test_four_hosts_realtime_bytes_match_the_kernel(hosts: list[str], tmp_path: 
     stats = {d: json.loads((tmp_path / f"agent-{d}.json").read_text()) for d in agent_host}
     for d, s in stats.items():
         assert s["frames"] == n_frames, f"agent {d} estimated {s['frames']} of {n_frames}"
-    report = []
+    report = [f"encoding {encoding}"]
+    checks: list[tuple[int, int, int, int]] = []
     for h in (1, 2, 3):
         ns = hosts[h]
-        app_tx = sum(
-            v[0] for d in agent_host if agent_host[d] == h for v in stats[d]["wire"].values()
-        )
-        app_rx = sum(
-            v[2] for d in agent_host if agent_host[d] == h for v in stats[d]["wire"].values()
-        )
+        wire = [v for d in agent_host if agent_host[d] == h for v in stats[d]["wire"].values()]
+        app_tx, n_tx = sum(v[0] for v in wire), sum(v[1] for v in wire)
+        app_rx, n_rx = sum(v[2] for v in wire), sum(v[3] for v in wire)
         k_tx = sum(v[0] for v in peaks[ns].values())
         k_rx = sum(v[1] for v in peaks[ns].values())
         i_tx, i_rx = _iface_bytes(ns)
+        assert k_tx > 0 and k_rx > 0 and n_tx > 0 and n_rx > 0, f"host {h}: no traffic"
+        # the per-message overhead that would make the meter equal the kernel's count
+        implied_tx = TX_OVERHEAD_BYTES_PER_MSG + (k_tx - app_tx) / n_tx
+        implied_rx = RX_OVERHEAD_BYTES_PER_MSG + (k_rx - app_rx) / n_rx
         report.append(
-            f"host {h}: meter tx {app_tx} rx {app_rx} | tcp payload tx {k_tx} "
-            f"rx {k_rx} | interface tx {i_tx} rx {i_rx}"
+            f"host {h}: meter tx {app_tx} rx {app_rx} | tcp payload tx {k_tx} rx {k_rx} | "
+            f"interface tx {i_tx} rx {i_rx} | meter/tcp tx {app_tx / k_tx - 1:+.1%} "
+            f"rx {app_rx / k_rx - 1:+.1%} | msgs tx {n_tx} rx {n_rx} | implied overhead "
+            f"tx {implied_tx:.1f} rx {implied_rx:.1f} B/msg"
         )
-        assert k_tx > 0 and k_rx > 0
-        assert abs(app_tx - k_tx) <= 0.15 * k_tx, report[-1]
-        assert abs(app_rx - k_rx) <= 0.15 * k_rx, report[-1]
-    out = os.environ.get("SWARM_NETNS_REPORT")
-    if out:
-        Path(out).write_text("\n".join(report) + "\n")
+        checks.append((app_tx, k_tx, app_rx, k_rx))
     print("\n".join(report))
+    out = os.environ.get("SWARM_NETNS_REPORT")
+    if out:  # appended: one block per encoding
+        with Path(out).open("a", encoding="utf-8") as f:
+            f.write("\n".join(report) + "\n")
+    for line, (app_tx, k_tx, app_rx, k_rx) in zip(report[1:], checks, strict=True):
+        assert abs(app_tx - k_tx) <= 0.15 * k_tx, line
+        assert abs(app_rx - k_rx) <= 0.15 * k_rx, line

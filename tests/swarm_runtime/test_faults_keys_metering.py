@@ -5,7 +5,13 @@ import pytest
 
 from swarm_runtime import keys
 from swarm_runtime.faults import LinkLoss, uniform_draw
-from swarm_runtime.metering import OVERHEAD_BYTES_PER_MSG, Meter, wire_bytes
+from swarm_runtime.metering import (
+    RX_OVERHEAD_BYTES_PER_MSG,
+    TX_OVERHEAD_BYTES_PER_MSG,
+    Direction,
+    Meter,
+    wire_bytes,
+)
 
 
 def test_loss_is_deterministic_and_has_the_right_rate() -> None:
@@ -27,16 +33,28 @@ def test_loss_draws_differ_by_link_topic_and_seed() -> None:
         LinkLoss(0, 1.5)
 
 
-def test_meter_counts_payload_key_and_overhead() -> None:
+def test_meter_counts_tx_without_the_key_and_rx_with_it() -> None:
     m = Meter()
     m.tx("pvo", "swarm/r/drone/1/pvo", 31)
     m.rx("pvo", "swarm/r/drone/2/pvo", 31)
     m.rx("pvo", "swarm/r/drone/3/pvo", 31)
-    per = wire_bytes("swarm/r/drone/1/pvo", 31)
-    assert per == 31 + 19 + OVERHEAD_BYTES_PER_MSG
-    assert m.take() == {"pvo": [per, 1, 2 * per, 2]}
+    tx = wire_bytes("swarm/r/drone/1/pvo", 31)
+    rx = wire_bytes("swarm/r/drone/2/pvo", 31, Direction.RX)
+    assert tx == 31 + TX_OVERHEAD_BYTES_PER_MSG  # declared publisher: a key id, not the key
+    assert rx == 31 + 19 + RX_OVERHEAD_BYTES_PER_MSG  # the router forwards the full key
+    assert m.take() == {"pvo": [tx, 1, 2 * rx, 2]}
     assert m.take() == {}
-    assert m.totals()["pvo"] == [per, 1, 2 * per, 2]
+    assert m.totals()["pvo"] == [tx, 1, 2 * rx, 2]
+
+
+def test_meter_counts_a_local_delivery_of_its_own_put_at_its_transmit_size() -> None:
+    # Zenoh hands a session its own puts; taking tx out of rx must leave the link's bytes
+    m = Meter()
+    m.tx("pvo", "swarm/r/drone/1/pvo", 31)
+    m.rx("pvo", "swarm/r/drone/1/pvo", 31)  # our own, delivered locally
+    m.rx("pvo", "swarm/r/drone/2/pvo", 40)  # a neighbour's, through the router
+    tx_b, tx_n, rx_b, rx_n = m.totals()["pvo"]
+    assert (rx_b - tx_b, rx_n - tx_n) == (wire_bytes("swarm/r/drone/2/pvo", 40, Direction.RX), 1)
 
 
 def test_keys_round_trip_drone_ids() -> None:
