@@ -416,7 +416,7 @@ class Trainer:
         card = {
             "model": "learned matcher (attentional GNN + Sinkhorn, position and variance heads)",
             "weights": path.name,
-            "command": "swarm train " + " ".join(_cli_args(c)),
+            "command": " ".join(["swarm train", f"--out {self.out}", *_cli_args(c)]),
             "config": c.to_dict(),
             "data": {
                 "generator": "swarm_runtime.training.data (this project's simulator)",
