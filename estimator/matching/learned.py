@@ -80,6 +80,19 @@ class NumpyNet:
         self.iters = int(config["sinkhorn_iters"])
         self.threshold = float(config["match_threshold"])
         self._mlps: dict[str, list[tuple[str, ...]]] = {}
+        # pre-transposed fused projections: x @ qkv[k] = [q / sqrt(dh), k, v]
+        f, dh = self.feature_dim, self.feature_dim // self.heads
+        s = np.repeat([1.0 / math.sqrt(dh), 1.0, 1.0], f)
+        self._qkv, self._qkv_b, self._out, self._out_b = [], [], [], []
+        for k in range(self.n_blocks):
+            pre = f"blocks.{k}.att."
+            W = np.concatenate([weights[pre + n + ".weight"] for n in "qkv"], axis=0)
+            bias = np.concatenate([weights[pre + n + ".bias"] for n in "qkv"])
+            self._qkv.append(np.ascontiguousarray(W.T * s))
+            self._qkv_b.append(bias * s)
+            self._out.append(np.ascontiguousarray(weights[pre + "out.weight"].T))
+            self._out_b.append(weights[pre + "out.bias"])
+        self._wt = {k: np.ascontiguousarray(v.T) for k, v in weights.items() if v.ndim == 2}
 
     def _mlp(self, prefix: str, x: np.ndarray) -> np.ndarray:
         """Run the nn.Sequential at ``prefix`` (Linear / LayerNorm / ReLU, by state names)."""
@@ -89,7 +102,7 @@ class NumpyNet:
         w = self.w
         for step in steps:
             if step[0] == "linear":
-                x = x @ w[step[1]].T + w[step[2]]
+                x = x @ self._wt[step[1]] + w[step[2]]
             elif step[0] == "norm":
                 x = _layer_norm(x, w[step[1]], w[step[2]])
             else:
@@ -110,24 +123,18 @@ class NumpyNet:
                 steps.append(("norm", wk, bk))
         return steps
 
-    def _attention(self, k: int, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        w, h = self.w, self.heads
+    def _attention(self, k: int, x: np.ndarray, bias: np.ndarray, keep: np.ndarray) -> np.ndarray:
+        """One attention block; bias: (N, N) 0 where allowed, MASK_LOGIT elsewhere;
+        keep: (N, 1) 1 for nodes with at least one allowed key, else 0."""
+        h = self.heads
         n, f = x.shape
-        pre = f"blocks.{k}.att."
-
-        def proj(name: str) -> np.ndarray:
-            y: np.ndarray = x @ w[pre + name + ".weight"].T + w[pre + name + ".bias"]
-            return y.reshape(n, h, f // h).transpose(1, 0, 2)
-
-        q, kk, v = proj("q"), proj("k"), proj("v")
-        logits = q @ kk.transpose(0, 2, 1) / math.sqrt(f // h)
-        logits = np.where(mask[None], logits, MASK_LOGIT)
+        qkv = (x @ self._qkv[k] + self._qkv_b[k]).reshape(n, 3, h, f // h).transpose(1, 2, 0, 3)
+        logits = qkv[0] @ qkv[1].transpose(0, 2, 1) + bias
         logits -= logits.max(-1, keepdims=True)
         att = np.exp(logits)
-        att /= att.sum(-1, keepdims=True)
-        att *= np.any(mask, axis=-1)[None, :, None]
-        out = (att @ v).transpose(1, 0, 2).reshape(n, f)
-        y: np.ndarray = out @ w[pre + "out.weight"].T + w[pre + "out.bias"]
+        att *= keep / att.sum(-1, keepdims=True)
+        out = (att @ qkv[2]).transpose(1, 0, 2).reshape(n, f)
+        y: np.ndarray = out @ self._out[k] + self._out_b[k]
         return y
 
     def scores(
@@ -140,10 +147,13 @@ class NumpyNet:
         n = x.shape[0]
         is_prior = np.arange(n) < p
         same = is_prior[:, None] == is_prior[None, :]
-        masks = (same, ~same)
+        masks = [
+            (np.where(m, 0.0, MASK_LOGIT), np.any(m, axis=-1)[:, None].astype(float))
+            for m in (same, ~same)
+        ]
         f = self._mlp("encoder.", x)
         for k in range(self.n_blocks):
-            msg = self._attention(k, f, masks[k % 2])
+            msg = self._attention(k, f, *masks[k % 2])
             f = f + self._mlp(f"blocks.{k}.mlp.", np.concatenate([f, msg], axis=1))
         g = f @ w["final.weight"].T + w["final.bias"]
         dot = g[:p] @ g[p:].T / math.sqrt(self.feature_dim)
@@ -169,11 +179,14 @@ class NumpyNet:
         if p == 0:
             nu[d] = 0.0
         K = np.exp(log_k - log_k.max(axis=1, keepdims=True))
+        # no padding here, so every row and column of K holds an entry of 1 (its row maximum
+        # or the dustbin row): K @ b and K^T a stay positive, no guard needed
         b = np.ones(d + 1)
-        tiny = 1e-300
+        a = mu
+        Kt = np.ascontiguousarray(K.T)
         for _ in range(self.iters):
-            a = mu / np.maximum(K @ b, tiny)
-            b = nu / np.maximum(K.T @ a, tiny)
+            a = mu / (K @ b)
+            b = nu / (Kt @ a)
         out: np.ndarray = a[:, None] * K * b[None, :] * total
         return out
 
