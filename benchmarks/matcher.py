@@ -12,7 +12,8 @@ thread; prints median and p99 in milliseconds.
 message delivered) with the learned matcher in every agent, and scores the front end's
 matched pairs against the ground truth: mean of e^T S^-1 e / 3 (S = variance x I, e the
 position error) over all matched pairs and over the correct ones, and the Spearman rank
-correlation between the predicted variance and |e|.
+correlation between the predicted variance and |e|, and the mean |e| of the pairs in the
+lowest and in the highest quarter of predicted variance.
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ def calibration(paths: list[str], overrides: list[str]) -> None:
 
     print(
         f"{'scenario':<12}{'matched':>8}{'correct':>8}{'nees_all':>10}{'nees_ok':>9}"
-        f"{'nees_med':>9}{'spearman':>9}{'rmse_ok_m':>10}"
+        f"{'nees_med':>9}{'spearman':>9}{'rmse_ok_m':>10}{'err_q1_m':>9}{'err_q4_m':>9}"
     )
     for path in paths:
         sc = load_scenario(path, [*overrides, "matcher=learned"])
@@ -118,10 +119,12 @@ def calibration(paths: list[str], overrides: list[str]) -> None:
         e, v = np.concatenate(err), np.concatenate(var)
         c = np.concatenate(ok).astype(bool)
         nees = e**2 / v / 3.0
+        q1, q3 = np.quantile(v, [0.25, 0.75])
         print(
             f"{sc.name:<12}{e.size:>8}{int(c.sum()):>8}{nees.mean():>10.3f}"
             f"{nees[c].mean():>9.3f}{np.median(nees):>9.3f}{spearman(v, e):>9.3f}"
             f"{np.sqrt(np.mean(e[c] ** 2)):>10.4f}"
+            f"{np.mean(e[v <= q1]):>9.4f}{np.mean(e[v >= q3]):>9.4f}"
         )
 
 
