@@ -119,9 +119,9 @@ class AgentCore:
             frame=max(self.frame, 0),
             drone=self.drone,
             ids=o.copy(),
-            rotvec=rotvec_of(est.T_i_j[o]).astype(np.float32),
-            t=est.t_i_j[o].astype(np.float32),
-            var=est.var_t[o].astype(np.float32),
+            rotvec=rotvec_of(est.T_i_j[o]),
+            t=est.t_i_j[o],
+            var=est.var_t[o],
         )
 
     def initialize_from(self, state: StateMsg) -> bool:
@@ -171,7 +171,7 @@ class AgentCore:
     def on_sensors(self, msg: SensorsMsg) -> PvoMsg:
         """Store the frame's sensors; return the PVO increment to publish at once."""
         self.sensors = msg
-        return PvoMsg(frame=msg.frame, drone=self.drone, pvo=msg.pvo.astype(np.float32))
+        return PvoMsg(frame=msg.frame, drone=self.drone, pvo=msg.pvo.copy())
 
     def front_end(self) -> PosesMsg:
         """Propagate and match with whatever neighbours' PVO arrived; the message to share."""
@@ -199,10 +199,10 @@ class AgentCore:
             frame=msg.frame,
             drone=self.drone,
             ids=fe.ids.copy(),
-            t=fe.t_i_j.astype(np.float32),
-            var=fe.var.astype(np.float32),
+            t=fe.t_i_j.copy(),
+            var=fe.var.copy(),
             observed=fe.match.matched.copy(),
-            ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0).astype(np.float32),
+            ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
         )
 
     def estimate(self) -> FrameOutput:
