@@ -5,10 +5,11 @@
 
 Every drone runs the real agent code in one process (the offline driver's message flow:
 lockstep, no loss, the state every STATE_PERIOD_FRAMES frames). Every published message is
-sized in *every* encoding with the meter's rule (payload + key + 8 B; networked key, a
-6-character run id), so the encodings are compared on the same messages; the receivers
-decode compact. Up to 16 drones, two more runs whose receivers decode float32 and float64
-give the RPE of each encoding.
+sized in *every* encoding with the meter's transmit rule (``metering.wire_bytes``: payload
++ TX overhead; a declared publisher's key does not travel with each put), so the
+encodings are compared on the same messages; the receivers decode compact. Up to 16
+drones, two more runs whose receivers decode float32 and float64 give the RPE of each
+encoding.
 
 Rates are per agent in steady state: mean bytes per message x messages per second (PVO and
 poses at the frame rate, the state at rate / STATE_PERIOD_FRAMES). Per agent i:
@@ -51,7 +52,7 @@ from swarm_runtime.messages import (  # noqa: E402
     decode,
     encode,
 )
-from swarm_runtime.metering import OVERHEAD_BYTES_PER_MSG, wire_bytes  # noqa: E402
+from swarm_runtime.metering import TX_OVERHEAD_BYTES_PER_MSG, wire_bytes  # noqa: E402
 from swarm_runtime.recorder import true_relative  # noqa: E402
 from swarm_runtime.scenario import Scenario, scenario_from_dict  # noqa: E402
 from swarm_runtime.world import World  # noqa: E402
@@ -190,14 +191,13 @@ def payload_bytes(n: int, observed: float, enc: WireEncoding, frame_width: int) 
 
 
 def predicted(r: Run, enc: WireEncoding, frame_width: int = 1) -> float:
-    """The formula: B [B/s] = sum over topics of rate x (payload + key + 8), with the
-    mean key length over the drones (ids of one or two digits)."""
+    """The formula: B [B/s] = sum over topics of rate x (payload + TX overhead); the key
+    is declared once, not sent with each put."""
     sizes = payload_bytes(r.n, float(np.mean(r.observed)), enc, frame_width)
     out = 0.0
     for topic, payload in sizes.items():
         per_s = r.rate_hz / (STATE_PERIOD_FRAMES if topic == keys.TOPIC_STATE else 1)
-        key = float(np.mean([len(keys.swarm(RUN_ID, i, topic)) for i in range(r.n)]))
-        out += per_s * (payload + key + OVERHEAD_BYTES_PER_MSG)
+        out += per_s * (payload + TX_OVERHEAD_BYTES_PER_MSG)
     return out
 
 

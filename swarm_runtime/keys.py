@@ -1,8 +1,9 @@
 """Every Zenoh key expression of a run, built in one place.
 
-Keys are short on purpose: Zenoh sends the key string with every message (ZENOH.md), so
-``s/<run>/<i>/p`` would be cheaper still, but readable keys are worth their few bytes here;
-their exact cost is metered (payload + key + per-message overhead).
+Keys are short on purpose: the router forwards the key string with every sample it
+delivers (a declared publisher sends only a key id), so ``s/<run>/<i>/p`` would be cheaper
+on receive still, but readable keys are worth their few bytes here; their cost is metered
+(see :mod:`swarm_runtime.metering`).
 
 Namespaces: ``sim/`` is the simulator feed (world -> agents, truth -> recorder), ``swarm/``
 is the inter-agent traffic (the method's communication load), ``tele/`` is telemetry for
