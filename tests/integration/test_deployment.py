@@ -55,7 +55,7 @@ def test_monitor_shows_the_live_swarm(tmp_path: Path) -> None:
             "--out",
             str(tmp_path / "run"),
             "--set",
-            "duration_s=20",
+            "duration_s=120",  # long enough to outlive the monitor; stopped below
             "--set",
             f"network.router_listen=tcp/127.0.0.1:{port}",
             "--set",
