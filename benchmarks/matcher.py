@@ -32,6 +32,7 @@ import numpy as np  # noqa: E402
 from estimator.matching.base import MatchInput  # noqa: E402
 from estimator.matching.learned import LearnedMatcher  # noqa: E402
 from estimator.matching.simple import SimpleMatcher  # noqa: E402
+from estimator.metrics import spearman  # noqa: E402
 
 
 def frame(rng: np.random.Generator, p: int = 15, d: int = 20, seen: int = 12) -> MatchInput:
@@ -87,15 +88,6 @@ def speed(repeats: int) -> None:
     print(f"{'matcher':<16}{'median_ms':>10}{'p99_ms':>10}")
     for name, t in rows:
         print(f"{name:<16}{np.median(t):>10.3f}{np.percentile(t, 99):>10.3f}")
-
-
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    """Spearman rank correlation of two (n,) arrays (nan for n < 3)."""
-    if a.size < 3:
-        return float("nan")
-    ra = np.argsort(np.argsort(a)).astype(float)
-    rb = np.argsort(np.argsort(b)).astype(float)
-    return float(np.corrcoef(ra, rb)[0, 1])
 
 
 def calibration(paths: list[str], overrides: list[str]) -> None:

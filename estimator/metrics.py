@@ -111,3 +111,13 @@ def match_scores(matched: np.ndarray, correct: np.ndarray, visible: np.ndarray) 
         fp=int(np.count_nonzero(m & ~c)),
         fn=int(np.count_nonzero(v & ~good)),
     )
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman rank correlation of two (n,) arrays (ties broken by order); nan for n < 3."""
+    a, b = np.asarray(a, dtype=float).reshape(-1), np.asarray(b, dtype=float).reshape(-1)
+    if a.size < 3:
+        return float("nan")
+    ra = np.argsort(np.argsort(a)).astype(float)
+    rb = np.argsort(np.argsort(b)).astype(float)
+    return float(np.corrcoef(ra, rb)[0, 1])

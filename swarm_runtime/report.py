@@ -385,14 +385,16 @@ def to_json_safe(obj: Any) -> Any:
 # --------------------------------------------------------------------------- plots
 
 
-def _save(fig: Any, path: Path) -> Path:
+def save_png(fig: Any, path: Path) -> Path:
+    """Write a matplotlib Figure as PNG atomically (a killed run leaves no half image)."""
     tmp = path.with_name(f".{path.name}.tmp")
     fig.savefig(tmp, format="png", dpi=100)
     os.replace(tmp, path)
     return path
 
 
-def _colour(i: int) -> Any:
+def drone_colour(i: int) -> Any:
+    """The plot colour of drone (or agent) i, the same in every plot."""
     from matplotlib import colormaps
 
     return colormaps["tab20"](i % 20)
@@ -421,7 +423,7 @@ def _plot_trajectories(ax: Any, data: RunData) -> None:
     for j in np.unique(est["target"][rows]).astype(np.int64):
         sel = rows & (est["target"] == j)
         order = np.argsort(est["frame"][sel], kind="stable")
-        c = _colour(int(j))
+        c = drone_colour(int(j))
         ax.plot(
             est["true_x"][sel][order], est["true_y"][sel][order], "-", color=c, label=f"drone {j}"
         )
@@ -439,7 +441,7 @@ def _plot_rpe(ax: Any, data: RunData, errors: np.ndarray) -> None:
     for k, obs in enumerate(np.unique(est["observer"]).astype(np.int64)):
         sel = est["observer"] == obs
         t, per = _frame_series(est["frame"][sel], est["time_s"][sel], errors[sel])
-        ax.plot(t, per, lw=0.7, color=_colour(k), label=f"observer {obs}")
+        ax.plot(t, per, lw=0.7, color=drone_colour(k), label=f"observer {obs}")
     t, per = _frame_series(est["frame"], est["time_s"], errors)
     ax.plot(t, per, lw=2.0, color="black", label="swarm")
     ax.set_xlabel("simulated time [s]")
@@ -456,7 +458,7 @@ def _plot_comm(ax: Any, data: RunData) -> None:
             sec = comm["second"][sel].astype(np.int64)
             seconds = np.unique(sec)
             tx = np.bincount(np.searchsorted(seconds, sec), weights=comm["tx_bytes"][sel])
-            ax.plot(seconds, tx, marker=".", color=_colour(int(a)), label=f"agent {a}")
+            ax.plot(seconds, tx, marker=".", color=drone_colour(int(a)), label=f"agent {a}")
     ax.set_xlabel("simulated time [s]")
     ax.set_ylabel("tx [B/s] (pvo + poses)")
     _title(ax, data.info, "Swarm transmit load per agent")
@@ -502,7 +504,7 @@ def write_plots(data: RunData, errors: np.ndarray, run_dir: Path) -> tuple[Path,
         if name != "rpe_pairs" and ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         target = run_dir if name in MAIN_PLOTS else plot_dir
-        paths.append(_save(fig, target / f"{name}.png"))
+        paths.append(save_png(fig, target / f"{name}.png"))
     return tuple(paths)
 
 

@@ -9,7 +9,6 @@ same code that writes each run's ``plots/rpe_pairs.png``.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -19,24 +18,10 @@ import numpy as np
 from estimator.metrics import grouped_rmse, rmse
 from swarm_runtime.bench.cases import MatchCase
 from swarm_runtime.bench.plan import FRONT_ENDS
-from swarm_runtime.report import RunData, estimate_errors, load_run
+from swarm_runtime.report import RunData, drone_colour, estimate_errors, load_run, save_png
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.world import World
 from swarm_runtime.world.trajectory import formation_poses_w, frame_times_s
-
-
-def _save(fig: Any, path: Path) -> Path:
-    """Write fig as PNG atomically (a killed bench leaves no half image)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png", dpi=100)
-    os.replace(tmp, path)
-    return path
-
-
-def _colour(i: int) -> Any:
-    from matplotlib import colormaps
-
-    return colormaps["tab20"](i % 20)
 
 
 def pair_rmse(data: RunData) -> tuple[np.ndarray, float]:
@@ -82,7 +67,7 @@ def plot_heatmaps(runs: Mapping[str, Path], scene: str, path: Path) -> Path:
     if im is not None:
         fig.colorbar(im, ax=list(axes), label="RPE RMSE per pair [m] (log scale)")
     fig.suptitle(f"Per-pair RPE, {scene} (seed of the scenario file)")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def world_tracks(
@@ -122,8 +107,8 @@ def plot_trajectories(scenario: Scenario, runs: Mapping[str, Path], path: Path) 
         for x, y, r, _h in trees:
             ax.add_patch(Circle((x, y), r, color="0.8", lw=0))
         for j, (e, t) in tracks.items():
-            ax.plot(t[:, 0], t[:, 1], "-", color=_colour(j), lw=1.2, label=f"drone {j}")
-            ax.plot(e[:, 0], e[:, 1], "--", color=_colour(j), lw=0.9)
+            ax.plot(t[:, 0], t[:, 1], "-", color=drone_colour(j), lw=1.2, label=f"drone {j}")
+            ax.plot(e[:, 0], e[:, 1], "--", color=drone_colour(j), lw=0.9)
         lim = np.concatenate([t for _, t in tracks.values()] + [np.zeros((1, 2))])
         ax.set_xlim(lim[:, 0].min() - 3.0, lim[:, 0].max() + 3.0)
         ax.set_ylim(lim[:, 1].min() - 3.0, lim[:, 1].max() + 3.0)
@@ -136,7 +121,7 @@ def plot_trajectories(scenario: Scenario, runs: Mapping[str, Path], path: Path) 
         f"{scenario.name}: other drones seen from drone 0 (solid true, dashed estimated, "
         "placed on drone 0's true pose)"
     )
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_robot_count(values: Mapping[tuple[int, str], np.ndarray], path: Path) -> Path:
@@ -157,17 +142,17 @@ def plot_robot_count(values: Mapping[tuple[int, str], np.ndarray], path: Path) -
         data = [values.get((n, fe), np.zeros(0)) for n in counts]
         box = ax.boxplot(data, positions=pos, widths=width * 0.9, patch_artist=True, sym=".")
         for patch in box["boxes"]:
-            patch.set_facecolor(_colour(2 * k))
+            patch.set_facecolor(drone_colour(2 * k))
     ax.set_xticks(range(len(counts)), [str(n) for n in counts])
     ax.set_xlabel("drones")
     ax.set_ylabel("RPE RMSE per observer-target pair [m]")
     ax.set_yscale("log")
     ax.legend(
-        handles=[Patch(color=_colour(2 * k), label=f"{fe} + PGO") for k, fe in enumerate(fes)],
+        handles=[Patch(color=drone_colour(2 * k), label=f"{fe} + PGO") for k, fe in enumerate(fes)],
         fontsize=8,
     )
     ax.set_title("Per-pair RPE against robot count (forest world, all seeds)", fontsize=9)
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def _az_el(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -185,7 +170,7 @@ def _draw_case(ax: Any, case: MatchCase, fe: str) -> None:
     det_az, det_el = _az_el(case.bearings)
     dist = np.linalg.norm(case.prior_t, axis=1)
     for k, j in enumerate(case.prior_ids):
-        ax.plot(prior_az[k], prior_el[k], "o", mfc="none", mec=_colour(int(j)), ms=9)
+        ax.plot(prior_az[k], prior_el[k], "o", mfc="none", mec=drone_colour(int(j)), ms=9)
         ax.annotate(
             str(j),
             (prior_az[k], prior_el[k]),
@@ -197,7 +182,7 @@ def _draw_case(ax: Any, case: MatchCase, fe: str) -> None:
         if lab < 0:
             ax.plot(det_az[d], det_el[d], "x", color="black", ms=7)
         else:
-            ax.plot(det_az[d], det_el[d], "*", color=_colour(int(case.prior_ids[lab])), ms=9)
+            ax.plot(det_az[d], det_el[d], "*", color=drone_colour(int(case.prior_ids[lab])), ms=9)
     for k, d in enumerate(case.assignment[fe]):
         if d < 0:
             continue
@@ -237,4 +222,4 @@ def plot_cases(cases: Sequence[MatchCase], scene: str, path: Path) -> Path:
         for ax in axes.ravel():
             ax.set_axis_off()
     fig.suptitle(f"Matching cases, {scene}: same priors and detections for every front end")
-    return _save(fig, path)
+    return save_png(fig, path)

@@ -34,6 +34,7 @@ import torch
 
 from estimator.matching.gnn import Batch, MatcherNet, collate, export_weights
 from estimator.matching.learned import DEFAULT_WEIGHTS, LearnedMatcher, save_weights
+from estimator.metrics import spearman
 from estimator.pgo.torch_pgo import solve_positions
 from swarm_runtime.training.config import TrainConfig
 from swarm_runtime.training.data import (
@@ -163,15 +164,6 @@ def evaluate(net: MatcherNet, samples: list[Sample], batch_size: int = 128) -> d
         "nees_mean_correct": float(np.mean(n_all[c_all])) if c_all.any() else float("nan"),
         "spearman_err_var": spearman(e_all, v_all),
     }
-
-
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    """Spearman rank correlation of two (n,) arrays (nan for n < 3)."""
-    if a.size < 3:
-        return float("nan")
-    ra = np.argsort(np.argsort(a)).astype(float)
-    rb = np.argsort(np.argsort(b)).astype(float)
-    return float(np.corrcoef(ra, rb)[0, 1])
 
 
 def _batches(samples: list[Sample], size: int, rng: np.random.Generator) -> Iterator[list[Sample]]:

@@ -81,3 +81,12 @@ def test_match_scores_all_wrong_gives_zero_f1() -> None:
 def test_match_scores_shape_mismatch() -> None:
     with pytest.raises(ValueError, match="must agree"):
         match_scores(np.ones(2, bool), np.ones(3, bool), np.ones(2, bool))
+
+
+def test_spearman_is_a_rank_correlation() -> None:
+    from estimator.metrics import spearman
+
+    x = np.arange(10.0)
+    assert spearman(x, x**3) == pytest.approx(1.0)
+    assert spearman(x, -np.exp(x)) == pytest.approx(-1.0)
+    assert np.isnan(spearman(x[:2], x[:2]))
