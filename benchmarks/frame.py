@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/frame.py            # 4, 8, 16, 32 drones
     .venv/bin/python benchmarks/frame.py --quick    # 4 and 8 drones, a few frames (CI)
+    .venv/bin/python benchmarks/frame.py --matcher learned --sizes 16
 
 Every drone runs the real agent code in one process (the offline driver's message flow);
 drone 0's stages are timed: prior propagation + matching (predict), the PGO (update),
@@ -29,10 +30,11 @@ from swarm_runtime.scenario import scenario_from_dict  # noqa: E402
 from swarm_runtime.world import World  # noqa: E402
 
 
-def scenario(n: int, frames: int) -> object:
+def scenario(n: int, frames: int, matcher: str = "simple@0.99") -> object:
     return scenario_from_dict(
         {
             "name": f"bench-{n}",
+            "matcher": matcher,
             "seed": 11,
             "duration_s": frames / 10.0,
             "world": {"area_m": [70, 30, 3], "forest": {"count": 300, "clearance_m": 0.4}},
@@ -42,8 +44,8 @@ def scenario(n: int, frames: int) -> object:
     )
 
 
-def run(n: int, frames: int) -> dict[str, np.ndarray]:
-    sc = scenario(n, frames)
+def run(n: int, frames: int, matcher: str = "simple@0.99") -> dict[str, np.ndarray]:
+    sc = scenario(n, frames, matcher)
     cores = [AgentCore(sc, i) for i in range(n)]  # type: ignore[arg-type]
     t: dict[str, list[float]] = defaultdict(list)
     for wf in World(sc).frames():  # type: ignore[arg-type]
@@ -82,11 +84,15 @@ def run(n: int, frames: int) -> dict[str, np.ndarray]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true")
+    p.add_argument("--matcher", default="simple@0.99", help="simple@T | learned | none")
+    p.add_argument("--sizes", type=int, nargs="*", help="drone counts (default 4 8 16 32)")
     args = p.parse_args()
     sizes, frames = ((4, 8), 12) if args.quick else ((4, 8, 16, 32), 40)
+    if args.sizes:
+        sizes = tuple(args.sizes)
     print(f"{'drones':>6} {'stage':>8} {'median ms':>10} {'p99 ms':>8}")
     for n in sizes:
-        res = run(n, frames if n < 32 else max(12, frames // 2))
+        res = run(n, frames if n < 32 else max(12, frames // 2), args.matcher)
         for stage in ("predict", "pgo", "codec", "total"):
             v = res[stage]
             print(f"{n:>6} {stage:>8} {np.median(v):>10.2f} {np.percentile(v, 99):>8.2f}")
