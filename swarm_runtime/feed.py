@@ -2,11 +2,33 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from dataclasses import dataclass
+
 import numpy as np
 
 from estimator.geometry import rotvec_of
 from swarm_runtime.messages import SensorsMsg, TruthMsg
-from swarm_runtime.world import WorldFrame
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.world import World, WorldFrame
+
+
+@dataclass(frozen=True)
+class FeedFrame:
+    """One frame of the simulator feed: what the world publishes, as decoded messages.
+
+    truth: the frame's ground truth (recorder and scoring only, never given to agents).
+    sensors: one :class:`~swarm_runtime.messages.SensorsMsg` per drone, in drone order.
+    """
+
+    truth: TruthMsg
+    sensors: tuple[SensorsMsg, ...]
+
+
+def world_feed(scenario: Scenario) -> Iterator[FeedFrame]:
+    """The simulator's frames of ``scenario`` as the world process publishes them."""
+    for wf in World(scenario).frames():
+        yield FeedFrame(truth_message(wf), tuple(sensor_messages(wf)))
 
 
 def sensor_messages(wf: WorldFrame) -> list[SensorsMsg]:

@@ -11,14 +11,14 @@ check the networked path against. The frames come from an iterator: the simulato
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from agents.agent import STATE_PERIOD_FRAMES
 from agents.core import AgentCore
 from swarm_runtime import keys
 from swarm_runtime.faults import LossModel
-from swarm_runtime.feed import sensor_messages, truth_message
+from swarm_runtime.feed import FeedFrame, world_feed
 from swarm_runtime.messages import (
     PosesMsg,
     PvoMsg,
@@ -30,9 +30,8 @@ from swarm_runtime.messages import (
 )
 from swarm_runtime.metering import Meter
 from swarm_runtime.recorder import Recorder
-from swarm_runtime.recording import RECORDING_NAME, FeedFrame, McapRecorder
+from swarm_runtime.recording import RECORDING_NAME, McapRecorder
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.world import World
 
 OFFLINE_RUN_ID = "offline"
 
@@ -40,12 +39,6 @@ OFFLINE_RUN_ID = "offline"
 def _roundtrip(msg: PvoMsg | PosesMsg | SensorsMsg, encoding: WireEncoding) -> tuple[bytes, object]:
     payload = encode(msg, encoding)
     return payload, decode(payload)
-
-
-def world_feed(scenario: Scenario) -> Iterator[FeedFrame]:
-    """The simulator's frames of ``scenario`` as the world process publishes them."""
-    for wf in World(scenario).frames():
-        yield FeedFrame(truth_message(wf), tuple(sensor_messages(wf)))
 
 
 def run_offline(

@@ -41,6 +41,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from swarm_runtime import keys
 from swarm_runtime import messages as wire
 from swarm_runtime.errors import MessageError, SwarmError
+from swarm_runtime.feed import FeedFrame
 from swarm_runtime.scenario import Scenario, dump_scenario, scenario_from_dict
 
 log = logging.getLogger(__name__)
@@ -135,18 +136,6 @@ def schema_json(kind: type) -> bytes:
         "fields": FIELDS[kind],
     }
     return json.dumps(doc, separators=(",", ":")).encode()
-
-
-@dataclass(frozen=True)
-class FeedFrame:
-    """One frame of the simulator feed: what the world publishes, as decoded messages.
-
-    truth: the frame's ground truth (recorder and scoring only, never given to agents).
-    sensors: one :class:`~swarm_runtime.messages.SensorsMsg` per drone, in drone order.
-    """
-
-    truth: wire.TruthMsg
-    sensors: tuple[wire.SensorsMsg, ...]
 
 
 class McapRecorder:

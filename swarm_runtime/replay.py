@@ -17,25 +17,14 @@ import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from swarm_runtime import keys
+from swarm_runtime.feed import FeedFrame
 from swarm_runtime.launch import RunResult, run_swarm
-from swarm_runtime.messages import ControlMsg, encode
 from swarm_runtime.offline import run_offline
 from swarm_runtime.recorder import Recorder
-from swarm_runtime.recording import FeedFrame, Recording
+from swarm_runtime.recording import Recording
 from swarm_runtime.scenario import Scenario, apply_overrides, dump_scenario, scenario_from_dict
-from swarm_runtime.supervision import ParentWatch
-from swarm_runtime.transport import Bus, SessionConfig, open_session
-from swarm_runtime.world_node import (
-    START_SETTLE_S,
-    WorldStats,
-    _barrier,
-    _drain,
-    _Liveness,
-    _wait_membership,
-    membership_schedule,
-    wait_for_agents,
-)
+from swarm_runtime.transport import SessionConfig
+from swarm_runtime.world_node import WorldStats, run_world
 
 log = logging.getLogger(__name__)
 
@@ -84,52 +73,6 @@ def replay(
 def run_feeder(
     scenario: Scenario, frames: Iterable[FeedFrame], session: SessionConfig, run_id: str
 ) -> WorldStats:
-    """Publish recorded frames to the agents as the world process does, then ``end``.
-
-    Same protocol as :func:`~swarm_runtime.world_node.run_world`: waits for the agents'
-    liveliness and for scheduled membership changes, lockstep barrier on telemetry (or
-    the wall clock in realtime mode); only the frames come from ``frames``.
-    """
-    sc, n = scenario, scenario.n_drones
-    stats = WorldStats()
-    with open_session(session) as zs:
-        bus = Bus(zs)
-        try:
-            live = _Liveness(n)
-            bus.watch_liveliness(keys.alive_all(run_id), live.on_change)
-            bus.subscribe(keys.telemetry_all(run_id), "telemetry")
-            late = {j.drone for j in sc.faults.late_joins}
-            wait_for_agents(live, n - len(late), sc.network.start_timeout_s)
-            time.sleep(START_SETTLE_S)
-            done: dict[int, set[int]] = {}
-            t0 = time.monotonic()
-            parent = ParentWatch()
-            schedule = membership_schedule(sc)
-            for ff in frames:
-                k = ff.truth.frame
-                for drone, present in schedule.get(k, []):
-                    _wait_membership(live, drone, present, sc.network.start_timeout_s)
-                if parent.gone():
-                    log.warning("feeder: the launcher is gone; stopping")
-                    break
-                bus.put(keys.truth(run_id), encode(ff.truth), "truth", metered=False)
-                for msg in ff.sensors:
-                    bus.put(keys.sensors(run_id, msg.drone), encode(msg), keys.TOPIC_SENSORS)
-                if sc.mode == "lockstep":
-                    if not _barrier(bus, live, done, k, sc.network.lockstep_timeout_s):
-                        stats.barrier_timeouts += 1
-                else:
-                    _drain(bus, done)
-                    lag = time.monotonic() - (t0 + (k + 1) * sc.dt_s)
-                    if lag < 0:
-                        time.sleep(-lag)
-                    else:
-                        stats.deadline_misses += 1
-                stats.frames += 1
-            if sc.mode == "realtime":
-                time.sleep(1.5)  # quiet before the end, as the world does
-            bus.put(keys.control(run_id), encode(ControlMsg("end", stats.frames)), "control")
-            time.sleep(0.2)
-        finally:
-            bus.close()
-    return stats
+    """Publish recorded frames to the agents as the world process does, then ``end``
+    (:func:`~swarm_runtime.world_node.run_world` with the frames given)."""
+    return run_world(scenario, session, run_id, frames)

@@ -13,16 +13,16 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from swarm_runtime import keys
 from swarm_runtime.errors import LaunchError, MessageError
-from swarm_runtime.feed import sensor_messages, truth_message
+from swarm_runtime.feed import FeedFrame, world_feed
 from swarm_runtime.messages import ControlMsg, TelemetryMsg, decode, encode
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.supervision import ParentWatch
 from swarm_runtime.transport import Bus, SessionConfig, open_session
-from swarm_runtime.world import World
 
 log = logging.getLogger(__name__)
 
@@ -98,8 +98,18 @@ def _wait_membership(live: _Liveness, drone: int, present: bool, timeout_s: floa
         live.changed.clear()
 
 
-def run_world(scenario: Scenario, session: SessionConfig, run_id: str) -> WorldStats:
-    """Feed the scenario to the agents; return when the last frame is done."""
+def run_world(
+    scenario: Scenario,
+    session: SessionConfig,
+    run_id: str,
+    frames: Iterable[FeedFrame] | None = None,
+) -> WorldStats:
+    """Feed the scenario to the agents; return when the last frame is done.
+
+    frames: the frames to publish (default: simulate them, :func:`world_feed`); a replay
+    passes a recording's. Waits for the agents' liveliness and for scheduled membership
+    changes; lockstep barrier on telemetry, or the wall clock in realtime mode.
+    """
     sc, n = scenario, scenario.n_drones
     stats = WorldStats()
     with open_session(session) as zs:
@@ -115,21 +125,22 @@ def run_world(scenario: Scenario, session: SessionConfig, run_id: str) -> WorldS
             t0 = time.monotonic()
             parent = ParentWatch()
             schedule = membership_schedule(sc)
-            for wf in World(sc).frames():
-                for drone, present in schedule.get(wf.frame, []):
+            for ff in world_feed(sc) if frames is None else frames:
+                k = ff.truth.frame
+                for drone, present in schedule.get(k, []):
                     _wait_membership(live, drone, present, sc.network.start_timeout_s)
                 if parent.gone():
                     log.warning("world: the launcher is gone; stopping")
                     break
-                bus.put(keys.truth(run_id), encode(truth_message(wf)), "truth", metered=False)
-                for msg in sensor_messages(wf):
+                bus.put(keys.truth(run_id), encode(ff.truth), "truth", metered=False)
+                for msg in ff.sensors:
                     bus.put(keys.sensors(run_id, msg.drone), encode(msg), keys.TOPIC_SENSORS)
                 if sc.mode == "lockstep":
-                    if not _barrier(bus, live, done, wf.frame, sc.network.lockstep_timeout_s):
+                    if not _barrier(bus, live, done, k, sc.network.lockstep_timeout_s):
                         stats.barrier_timeouts += 1
                 else:
                     _drain(bus, done)
-                    lag = time.monotonic() - (t0 + (wf.frame + 1) * sc.dt_s)
+                    lag = time.monotonic() - (t0 + (k + 1) * sc.dt_s)
                     if lag < 0:
                         time.sleep(-lag)
                     else:

@@ -19,8 +19,9 @@ from mcap.writer import Writer
 
 from swarm_runtime import keys
 from swarm_runtime.cli import main
+from swarm_runtime.feed import world_feed
 from swarm_runtime.messages import decode, encode
-from swarm_runtime.offline import run_offline, world_feed
+from swarm_runtime.offline import run_offline
 from swarm_runtime.recording import (
     FIELDS,
     MESSAGE_ENCODING,
