@@ -11,18 +11,18 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.slow
-def test_frame_benchmark_quick_runs_and_prints_every_stage() -> None:
+def _run(args: list[str]) -> str:
+    """Run a benchmark script with this interpreter; its stdout (it must exit 0)."""
     res = subprocess.run(
-        [sys.executable, "benchmarks/frame.py", "--quick"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
+        [sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=300, check=False
     )
     assert res.returncode == 0, res.stderr
-    lines = [x.split() for x in res.stdout.splitlines()[1:]]
+    return res.stdout
+
+
+@pytest.mark.slow
+def test_frame_benchmark_quick_runs_and_prints_every_stage() -> None:
+    lines = [x.split() for x in _run(["benchmarks/frame.py", "--quick"]).splitlines()[1:]]
     assert {(int(x[0]), x[1]) for x in lines} == {
         (n, s) for n in (4, 8) for s in ("predict", "pgo", "codec", "total")
     }
@@ -31,16 +31,8 @@ def test_frame_benchmark_quick_runs_and_prints_every_stage() -> None:
 
 def _bench(args: list[str]) -> list[list[str]]:
     """Run a benchmark; its table rows (lines whose first field is a drone count)."""
-    res = subprocess.run(
-        [sys.executable, *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
-    assert res.returncode == 0, res.stderr
-    return [x.split() for x in res.stdout.splitlines() if x.split() and x.split()[0].isdigit()]
+    out = _run(args)
+    return [x.split() for x in out.splitlines() if x.split() and x.split()[0].isdigit()]
 
 
 @pytest.mark.slow
@@ -70,3 +62,14 @@ def test_swarm_benchmark_quick_observes_a_realtime_swarm() -> None:
     assert len(rows) == 1 and int(rows[0][0]) == 4
     world_fps, agent_fps, init_s, cpu_s, rss = (float(rows[0][i]) for i in (1, 2, 7, 8, 10))
     assert world_fps > 0 and agent_fps > 0 and init_s > 0 and cpu_s > 0 and rss > 10
+
+
+@pytest.mark.slow
+def test_matcher_benchmark_quick_times_and_calibrates() -> None:
+    out = _run(["benchmarks/matcher.py", "--quick"])
+    rows = {x.split()[0]: x.split()[1:] for x in out.splitlines() if x.split()}
+    for name in ("learned-numpy", "learned-torch", "simple@0.99"):
+        assert float(rows[name][0]) > 0
+    cal = rows["los-5"]
+    assert int(cal[0]) > 50 and 0 < int(cal[1]) <= int(cal[0])
+    assert float(cal[2]) > 0 and -1.0 <= float(cal[5]) <= 1.0

@@ -207,14 +207,12 @@ class LearnedMatcher:
 
     def match(self, inp: MatchInput) -> MatchResult:
         p, d = inp.n_priors, inp.n_detections
-        if p == 0:
+        if p == 0 or d == 0:  # nothing to match: the network would send every row to the bin
             return unmatched_result(inp)
         ft = frame_features(inp.prior_t, inp.prior_var, inp.ranges_m, inp.bearings)
         net = self.net
         s = net.scores(ft.prior_nodes, ft.det_nodes, ft.ang_var)
         P = net.assignment(s)
-        if d == 0:
-            return unmatched_result(inp)
         core = P[:p, :d]
         best = core.argmax(axis=1)
         prob = core[np.arange(p), best]

@@ -73,27 +73,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         frame_stride=args.frame_stride,
         scene_duration_s=args.scene_duration_s,
     )
-    for name in (
-        "train_scenes",
-        "val_scenes",
-        "epochs_paper",
-        "batch_size",
-        "threads",
-        "frame_stride",
-    ):
-        if getattr(cfg, name) < 1:
-            print(
-                f"error: swarm train: --{name.replace('_', '-')} must be >= 1, "
-                f"got {getattr(cfg, name)}",
-                file=sys.stderr,
-            )
+    for name in ("train_scenes", "val_scenes", "epochs_paper", "batch_size", "threads",
+                 "frame_stride", "scene_duration_s"):  # fmt: skip
+        if not getattr(cfg, name) >= 1:
+            flag = name.replace("_", "-")
+            print(f"error: swarm train: --{flag} must be >= 1, got {getattr(cfg, name)}",
+                  file=sys.stderr)  # fmt: skip
             return 2
-    if not cfg.scene_duration_s >= 1.0:
-        print(
-            f"error: swarm train: --scene-duration-s must be >= 1, got {cfg.scene_duration_s}",
-            file=sys.stderr,
-        )
-        return 2
     progress = Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()
     )
