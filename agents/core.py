@@ -40,6 +40,7 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
         pgo_enabled=s.pgo.enabled if pgo is None else pgo,
         use_ranges=s.pgo.use_ranges,
         use_shares=s.pgo.use_shares,
+        use_pair_ranges=s.pgo.use_pair_ranges,
         prior_inflation=s.pgo.prior_inflation,
         observation_var_scale=observation_var_scale(s),
         ego=s.pgo.ego,
@@ -48,6 +49,7 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
             huber_delta=s.pgo.huber_delta,
             max_nfev=s.pgo.max_nfev,
             tol=s.pgo.tolerance,
+            solver=s.pgo.solver,
         ),
     )
 

@@ -54,6 +54,8 @@ class EstimatorConfig:
     uwb_sigma_m: UWB range std [m]. share_inflation: variance factor on shared
     observations [-]. prior_inflation: variance factor on the propagated priors in the PGO.
     observation_var_scale: factor on the matcher's variances (own and shared) in the PGO.
+    use_pair_ranges: the neighbours' own UWB ranges (shared with their front ends) as
+    rotation-free pair-range factors (needs use_shares and use_ranges).
     ego: estimate the observer's own odometry error of the frame as one variable shared by
     all priors (see :class:`estimator.pgo.PoseGraph` ``ego_sigma``).
     """
@@ -66,6 +68,7 @@ class EstimatorConfig:
     pgo_enabled: bool = True
     use_ranges: bool = True
     use_shares: bool = True
+    use_pair_ranges: bool = False
     share_inflation: float = 1.0
     prior_inflation: float = 1.0
     observation_var_scale: float = 1.0
@@ -198,6 +201,11 @@ class LocalEstimator:
         return np.trace(self.cov[:, :3, :3], axis1=1, axis2=2) / 3.0
 
     @property
+    def _pairs_on(self) -> bool:
+        c = self.config
+        return c.use_shares and c.use_ranges and c.use_pair_ranges
+
+    @property
     def _ego_on(self) -> bool:
         c = self.config
         return c.ego and c.pgo_enabled and c.use_observations
@@ -245,7 +253,7 @@ class LocalEstimator:
             graph = self._graph(
                 fe,
                 self._share_factors(shares) if cfg.use_shares else None,
-                self._pair_factors(shares) if cfg.use_shares and cfg.use_ranges else None,
+                self._pair_factors(shares) if self._pairs_on else None,
             )
             sol = solve(graph, cfg.pgo)
             T = make_pose(sol.R, sol.t)

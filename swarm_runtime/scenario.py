@@ -186,6 +186,21 @@ class PgoSettings(_Model):
     )
     use_shares: bool = True
     use_ranges: bool = True
+    use_pair_ranges: bool = Field(
+        default=False,
+        description=(
+            "the neighbours' own UWB ranges (between each other and to us) as pair-range "
+            "factors. Off by default: measured, they made every shipped scene less accurate "
+            "and the 16-drone solve 1.5 x slower (docs/performance.md)"
+        ),
+    )
+    solver: Literal["preconditioned", "exact"] = Field(
+        default="preconditioned",
+        description=(
+            "least_squares in whitened coordinates with LSMR steps (preconditioned), or with "
+            "the SVD trust-region solver (exact); same factors and minimum"
+        ),
+    )
 
 
 class EstimatorSettings(_Model):

@@ -8,19 +8,31 @@ Huber loss applied to detection, range and share residuals only, never to priors
 The posterior covariance is ``inv(J^T J)`` of the final *robust-weighted* Jacobian returned by
 scipy (``res.jac``), so down-weighted outliers also contribute less information.
 
-Measured timing (this dev box, 2 shared cores, numpy 2 / scipy 1.17): P = 15 variables,
-825 residuals (15 priors, 60 detections, 15 ranges, 180 shares), 5-6 evaluations:
-about 4 ms per solve (see tests/estimator/test_solve.py::test_solve_timing).
+Two solver paths (``PgoConfig.solver``), both ``scipy.optimize.least_squares``:
+
+- ``"preconditioned"`` (default): least_squares runs in whitened coordinates
+  ``x = x0 + M y`` with ``M = L^-T`` and ``L L^T`` the robust-weighted Gauss-Newton
+  information at x0. The affine change of variables keeps every factor and the minimum,
+  and makes the Jacobian in y nearly orthonormal, so the trust-region subproblem is solved
+  by a few LSMR iterations ("trf", ``tr_solver="lsmr"``) instead of an SVD of the dense
+  Jacobian at each step. The initial trust radius is the Gauss-Newton step bound
+  ``sqrt(2 cost0)`` (``x_scale``), so the first step is not clipped.
+- ``"exact"``: least_squares in x with the exact trust-region solver (an SVD per step).
+
+Measured on a 16-drone graph (96 unknowns, 659 residuals, 6 evaluations; benchmarks/frame.py
+and docs/performance.md): about 13 ms (preconditioned) against 27 ms (exact) per solve.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_factor, cho_solve
-from scipy.optimize import least_squares
+from scipy.linalg import LinAlgError, cho_factor, cho_solve, cholesky, solve_triangular
+from scipy.optimize import OptimizeResult, least_squares
+from scipy.sparse import csr_matrix
 
 from estimator.geometry import skew, so3_exp
 from estimator.pgo.factors import (
@@ -36,6 +48,7 @@ from estimator.pgo.factors import (
 )
 
 _ROBUST_METHODS = ("trf", "dogbox")
+SOLVERS = ("preconditioned", "exact")
 
 
 def _f(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -161,12 +174,22 @@ class PoseGraph:
 
 @dataclass(frozen=True)
 class PgoConfig:
-    """huber_delta: Huber threshold [sigmas] on non-prior residuals; inf/<=0 disables it."""
+    """huber_delta: Huber threshold [sigmas] on non-prior residuals; inf/<=0 disables it.
+
+    method: scipy's "trf", "dogbox" or "lm" (no robust loss). solver: "preconditioned"
+    (whitened coordinates, LSMR trust-region steps for trf/dogbox) or "exact" (the SVD
+    trust-region solver in the original coordinates); see the module docstring.
+    """
 
     huber_delta: float = 2.0
     max_nfev: int = 20
     method: str = "trf"
     tol: float = 1e-8  # scipy's ftol = xtol = gtol
+    solver: str = "preconditioned"
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver {self.solver!r} is not one of {SOLVERS}")
 
 
 @dataclass(frozen=True)
@@ -214,6 +237,9 @@ def masked_huber(mask: np.ndarray, delta: float) -> Callable[[np.ndarray], np.nd
     return loss
 
 
+_Evals = tuple[PointEval, RangeEval, ShareEval, PairRangeEval]
+
+
 class _Problem:
     """Residual / Jacobian evaluation for one graph; x = P blocks [phi (3), t (3)]."""
 
@@ -248,6 +274,46 @@ class _Problem:
         self.sig_pr = np.sqrt(g.pair_var)
         self.ego_A = self._ego_jac() if self.ego else np.zeros((p, 6, 6))
         self.J_prior = self._prior_jacobian()
+        # rows whose Jacobian depends on x: the measurement factors (priors and ego are fixed)
+        self.varying = slice(6 * p, 6 * p + 3 * m + k + 3 * s + q)
+        self._J = self.J_prior.copy()  # every call writes the same entries (fixed pattern)
+        self._sparse_rows, self._sparse = self._varying_pattern()
+        self._cached: tuple[np.ndarray, _Evals] | None = None
+
+    def _varying_pattern(self) -> tuple[np.ndarray, csr_matrix]:
+        """The entries :meth:`_fill` writes in the varying rows, as a CSR pattern.
+
+        Returns the absolute row of each stored entry and a (rows of ``varying``, n_x) CSR
+        matrix with that pattern, whose ``data`` :meth:`varying_sparse` overwrites.
+        """
+        blocks = [
+            (self.obs_rows[:, :, None], self.obs_cols[:, None, :]),
+            (self.rng_rows[:, None], self.rng_cols),
+            (self.sh_rows[:, :, None], self.sh_phi_cols[:, None, :]),
+            (self.sh_rows[:, :, None], self.sh_ti_cols[:, None, :]),
+            (self.sh_rows[self.has_dst][:, :, None], self.sh_tj_cols[:, None, :]),
+            (self.pr_rows[:, None], self.pr_a_cols),
+            (self.pr_rows[self.pr_has_b][:, None], self.pr_b_cols),
+        ]
+        rows, cols = [], []
+        for r, c in blocks:
+            rr, cc = np.broadcast_arrays(r, c)
+            rows.append(rr.ravel())
+            cols.append(cc.ravel())
+        row, col = np.concatenate(rows), np.concatenate(cols)
+        order = np.lexsort((col, row))
+        row, col = row[order], col[order]
+        n_rows = self.varying.stop - self.varying.start
+        indptr = np.searchsorted(row - self.varying.start, np.arange(n_rows + 1))
+        A = csr_matrix((np.zeros(row.size), col, indptr), shape=(n_rows, self.n_x))
+        self._sparse_cols = col
+        return row, A
+
+    def varying_sparse(self, x: np.ndarray) -> csr_matrix:
+        """The Jacobian rows ``varying`` at x as CSR (shared; valid until the next call)."""
+        J = self._fill(x)
+        self._sparse.data[:] = J[self._sparse_rows, self._sparse_cols]
+        return self._sparse
 
     def _ego_jac(self) -> np.ndarray:
         """(P, 6, 6) d(prior position T_prior(e)) / de, minus-signed as used in d."""
@@ -285,18 +351,30 @@ class _Problem:
         xb = x[: 6 * self.g.n_vars].reshape(-1, 6)
         return xb[:, :3], xb[:, 3:]
 
-    def _evals(self, x: np.ndarray) -> tuple[PointEval, RangeEval, ShareEval]:
+    def _evaluate(self, x: np.ndarray) -> _Evals:
         """The measurement factors (the prior is handled apart: it may be a full one)."""
         g = self.g
         phi, t = self._unpack(x)
         t_dst = np.zeros((g.share_src.size, 3))
         t_dst[self.has_dst] = t[g.share_dst[self.has_dst]]
         src = g.share_src
+        t_b = np.zeros((g.pair_src.size, 3))
+        t_b[self.pr_has_b] = t[g.pair_dst[self.pr_has_b]]
         return (
             detection_factor(t[g.obs_idx], g.obs_t, self.sig_o),
             range_factor(t[g.range_idx], g.range_m, self.sig_d),
             share_factor(g.prior_R[src], phi[src], t[src], t_dst, g.share_t, self.sig_s),
+            pair_range_factor(t[g.pair_src], t_b, g.pair_m, self.sig_pr),
         )
+
+    def _evals(self, x: np.ndarray) -> _Evals:
+        """:meth:`_evaluate`, cached for the last x (scipy asks the Jacobian where it
+        evaluated the residual last)."""
+        if self._cached is not None and np.array_equal(self._cached[0], x):
+            return self._cached[1]
+        ev = self._evaluate(x)
+        self._cached = (x.copy(), ev)
+        return ev
 
     def _full_prior(self, x: np.ndarray) -> np.ndarray:
         """(P, 6) whitened residual of the full-covariance prior."""
@@ -315,31 +393,28 @@ class _Problem:
         phi, t = self._unpack(x)
         return prior_factor(phi, t, self.g.prior_t, self.sig_r, self.sig_t).residual
 
-    def _pairs(self, x: np.ndarray) -> PairRangeEval:
-        g = self.g
-        _, t = self._unpack(x)
-        t_b = np.zeros((g.pair_src.size, 3))
-        t_b[self.pr_has_b] = t[g.pair_dst[self.pr_has_b]]
-        return pair_range_factor(t[g.pair_src], t_b, g.pair_m, self.sig_pr)
-
     def residual(self, x: np.ndarray) -> np.ndarray:
-        ob, rg, sh = self._evals(x)
+        ob, rg, sh, pe = self._evals(x)
         prior = self._prior_residual(x)
         parts = [prior.ravel(), ob.residual.ravel(), rg.residual, sh.residual.ravel()]
-        parts.append(self._pairs(x).residual)
+        parts.append(pe.residual)
         if self.ego:
             assert self.g.ego_sigma is not None
             parts.append(x[-6:] / self.g.ego_sigma)
         return np.concatenate(parts)
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
-        ob, rg, sh = self._evals(x)
-        J = self.J_prior.copy()  # the prior (and ego) blocks do not depend on x
+        """(n_res, n_x) dense Jacobian at x (a new array)."""
+        return self._fill(x).copy()
+
+    def _fill(self, x: np.ndarray) -> np.ndarray:
+        """The Jacobian at x in the shared buffer (valid until the next call)."""
+        ob, rg, sh, pe = self._evals(x)
+        J = self._J  # prior and ego blocks fixed; the other entries rewritten every call
         J[self.obs_rows[:, :, None], self.obs_cols[:, None, :]] = ob.jac_t
         J[self.rng_rows[:, None], self.rng_cols] = rg.jac_t
         J[self.sh_rows[:, :, None], self.sh_phi_cols[:, None, :]] = sh.jac_phi_i
         J[self.sh_rows[:, :, None], self.sh_ti_cols[:, None, :]] = sh.jac_t_i
-        pe = self._pairs(x)
         J[self.pr_rows[:, None], self.pr_a_cols] = pe.jac_a
         J[self.pr_rows[self.pr_has_b][:, None], self.pr_b_cols] = pe.jac_b[self.pr_has_b]
         rows_j = self.sh_rows[self.has_dst]
@@ -347,16 +422,19 @@ class _Problem:
         return J
 
 
-def _covariance_blocks(J: np.ndarray, p: int) -> np.ndarray:
+def _covariance_blocks(J: np.ndarray, p: int, M: np.ndarray | None = None) -> np.ndarray:
     """The first p 6 x 6 diagonal blocks of inv(J^T J); Cholesky, pseudo-inverse fallback.
 
-    J: (m, n >= 6p) -> (p, 6, 6).
+    J: (m, n >= 6p) -> (p, 6, 6). With M (n, n), J is the Jacobian in y (x = x0 + M y)
+    and the blocks are those of the covariance of x, M inv(J^T J) M^T.
     """
     H = J.T @ J
     try:
         C = cho_solve(cho_factor(H), np.eye(H.shape[0]))
     except LinAlgError:
         C = np.linalg.pinv(H)
+    if M is not None:
+        C = M @ C @ M.T
     blk = 6 * np.arange(p)[:, None] + np.arange(6)
     out: np.ndarray = C[blk[:, :, None], blk[:, None, :]]
     return out
@@ -376,21 +454,23 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
     robust = np.isfinite(config.huber_delta) and config.huber_delta > 0
     if robust and config.method not in _ROBUST_METHODS:
         raise ValueError(f"method {config.method!r} cannot use a robust loss; use trf or dogbox")
-    loss = masked_huber(prob.robust_mask, config.huber_delta) if robust else "linear"
-    res = least_squares(
-        prob.residual,
-        x0,
-        jac=prob.jacobian,
-        method=config.method,
-        loss=loss,
-        f_scale=1.0,
-        max_nfev=config.max_nfev,
-        ftol=config.tol,
-        xtol=config.tol,
-        gtol=config.tol,
-    )
-    phi, t = prob._unpack(res.x)
-    cov = _covariance_blocks(res.jac, p)
+    huber = masked_huber(prob.robust_mask, config.huber_delta) if robust else None
+    if config.solver == "exact":
+        res = least_squares(
+            prob.residual,
+            x0,
+            jac=prob.jacobian,
+            method=config.method,
+            loss=huber or "linear",
+            max_nfev=config.max_nfev,
+            ftol=config.tol,
+            xtol=config.tol,
+            gtol=config.tol,
+        )
+        x, cov = res.x, _covariance_blocks(res.jac, p)
+    else:
+        x, cov, res = _solve_whitened(prob, x0, huber, config)
+    phi, t = prob._unpack(x)
     var = np.diagonal(cov, axis1=1, axis2=2)
     return SolveResult(
         R=graph.prior_R @ so3_exp(phi),
@@ -402,3 +482,68 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
         success=bool(res.success),
         cov=cov,
     )
+
+
+def _solve_whitened(
+    prob: _Problem,
+    x0: np.ndarray,
+    huber: Callable[[np.ndarray], np.ndarray] | None,
+    config: PgoConfig,
+) -> tuple[np.ndarray, np.ndarray, OptimizeResult]:
+    """least_squares in y with x = x0 + M y (see the module docstring).
+
+    Returns x (n_x,), the posterior blocks (P, 6, 6) and scipy's result (cost, nfev in y).
+    """
+    r0 = prob.residual(x0)
+    J0 = prob._fill(x0)
+    # every factor at full weight: at the solution most robust residuals are inliers
+    M = _whitening(J0.T @ J0)  # (n_x, n_x) upper triangular, M^T H0 M = I
+    JM_fixed = J0 @ M  # prior and ego rows are constant in x, so in y
+    v = prob.varying
+
+    def fun(y: np.ndarray) -> np.ndarray:
+        return prob.residual(x0 + M @ y)
+
+    def jac(y: np.ndarray) -> np.ndarray:
+        out = JM_fixed.copy()  # a new array: scipy rescales the returned Jacobian in place
+        out[v] = prob.varying_sparse(x0 + M @ y) @ M  # sparse rows (at most 9 entries each)
+        return out
+
+    cost0 = 0.5 * float(np.sum(huber(r0 * r0)[0] if huber is not None else r0 * r0))
+    kwargs: dict[str, Any] = {}
+    if config.method == "trf":
+        kwargs = {"tr_solver": "lsmr", "tr_options": {"regularize": False}}
+    elif config.method == "dogbox":
+        kwargs = {"tr_solver": "lsmr"}
+    res = least_squares(
+        fun,
+        np.zeros(prob.n_x),
+        jac=jac,
+        method=config.method,
+        loss=huber or "linear",
+        # trust radius in y: the Gauss-Newton step is at most sqrt(2 cost0) long there
+        x_scale=max(1.0, np.sqrt(2.0 * cost0)),
+        max_nfev=config.max_nfev,
+        ftol=config.tol,
+        xtol=config.tol,
+        gtol=config.tol,
+        **kwargs,
+    )
+    x = x0 + M @ res.x
+    return x, _covariance_blocks(np.asarray(res.jac), prob.g.n_vars, M), res
+
+
+def _whitening(H: np.ndarray) -> np.ndarray:
+    """M = L^-T for H = L L^T (n, n), so M^T H M = I; a tiny ridge if H is singular."""
+    n = H.shape[0]
+    ridge = 0.0
+    for _ in range(8):
+        try:
+            L = cholesky(H + ridge * np.eye(n), lower=True)
+            break
+        except LinAlgError:
+            ridge = max(1e-9 * float(np.trace(H)) / n, 10.0 * ridge)
+    else:
+        return np.eye(n)
+    out: np.ndarray = solve_triangular(L, np.eye(n), lower=True).T
+    return out

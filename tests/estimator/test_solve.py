@@ -9,7 +9,7 @@ import pytest
 
 from estimator.geometry import so3_exp, so3_log
 from estimator.pgo import PgoConfig, PoseGraph, solve
-from estimator.pgo.solve import _Problem, masked_huber
+from estimator.pgo.solve import _Problem, _whitening, masked_huber
 from tests.helpers import assert_jacobian_close, numeric_jacobian, random_rotations, truth_graph
 
 LINEAR = PgoConfig(huber_delta=float("inf"), max_nfev=100)
@@ -280,3 +280,72 @@ def test_robust_loss_needs_a_robust_method() -> None:
         solve(g, PgoConfig(method="lm"))
     assert solve(g, PgoConfig(method="lm", huber_delta=float("inf"))).t.shape == (3, 3)
     assert solve(g, PgoConfig(method="dogbox")).t.shape == (3, 3)
+
+
+def _rich_graph(seed: int = 5, p: int = 5) -> PoseGraph:
+    """Every factor type, full priors, the ego variable, pair ranges and one outlier."""
+    rng = np.random.default_rng(seed)
+    g, _, t = truth_graph(rng, p, prior_rot_noise=0.2, prior_pos_noise=0.8, meas_noise=0.05)
+    a = rng.normal(size=(p, 6, 6))
+    cov = a @ np.swapaxes(a, 1, 2) * 0.05 + np.eye(6) * 0.2
+    src = np.repeat(np.arange(p), p)
+    dst = np.tile(np.arange(-1, p - 1), p)
+    dst = np.where(dst == src, p - 1, dst)
+    t_b = np.where((dst >= 0)[:, None], t[np.maximum(dst, 0)], 0.0)
+    d = np.linalg.norm(t_b - t[src], axis=1) + rng.normal(scale=0.05, size=src.size)
+    d[3] += 4.0  # an NLOS-like outlier: Huber territory
+    return dataclasses.replace(
+        g,
+        prior_sqrt_info=np.linalg.cholesky(np.linalg.inv(cov)).transpose(0, 2, 1),
+        ego_sigma=np.array([0.02] * 3 + [0.1] * 3),
+        pair_src=src,
+        pair_dst=dst,
+        pair_m=d,
+        pair_var=np.full(src.size, 0.05**2),
+    )
+
+
+@pytest.mark.parametrize("huber", [2.0, float("inf")], ids=["huber", "linear"])
+def test_preconditioned_and_exact_solvers_reach_the_same_minimum(huber: float) -> None:
+    g = _rich_graph()
+    tight = {"huber_delta": huber, "tol": 1e-12, "max_nfev": 300}
+    exact = solve(g, PgoConfig(solver="exact", **tight))
+    pre = solve(g, PgoConfig(solver="preconditioned", **tight))
+    np.testing.assert_allclose(pre.t, exact.t, atol=2e-5)
+    np.testing.assert_allclose(pre.R, exact.R, atol=2e-5)
+    assert pre.cost == pytest.approx(exact.cost, rel=1e-9)
+    assert pre.cov is not None and exact.cov is not None
+    np.testing.assert_allclose(pre.cov, exact.cov, rtol=1e-4, atol=1e-9)
+    # and the default tolerance lands near that minimum with fewer evaluations
+    fast = solve(g, PgoConfig(huber_delta=huber, tol=1e-4))
+    np.testing.assert_allclose(fast.t, exact.t, atol=5e-3)
+    assert fast.nfev <= pre.nfev
+
+
+def test_whitening_makes_the_information_the_identity() -> None:
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(40, 12))
+    H = a.T @ a
+    M = _whitening(H)
+    np.testing.assert_allclose(M.T @ H @ M, np.eye(12), atol=1e-9)
+    assert np.allclose(np.tril(M, -1), 0.0)  # upper triangular: x = x0 + M y is cheap
+    singular = np.zeros((3, 3))
+    singular[0, 0] = 1.0
+    Ms = _whitening(singular)  # a ridge, or the identity: never an exception
+    assert np.all(np.isfinite(Ms)) and Ms.shape == (3, 3)
+
+
+def test_unknown_solver_is_rejected() -> None:
+    with pytest.raises(ValueError, match="solver"):
+        PgoConfig(solver="cholesky")
+
+
+def test_sparse_varying_rows_equal_the_dense_jacobian() -> None:
+    g = _rich_graph()
+    prob = _Problem(g)
+    x = np.random.default_rng(2).normal(scale=0.3, size=prob.n_x)
+    dense = prob.jacobian(x)
+    np.testing.assert_array_equal(prob.varying_sparse(x).toarray(), dense[prob.varying])
+    rows = np.arange(prob.n_res)[prob.varying]
+    fixed = np.delete(dense, rows, axis=0)
+    np.testing.assert_array_equal(fixed, np.delete(prob.J_prior, rows, axis=0))
