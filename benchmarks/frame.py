@@ -3,6 +3,8 @@
     .venv/bin/python benchmarks/frame.py            # 4, 8, 16, 32 drones
     .venv/bin/python benchmarks/frame.py --quick    # 4 and 8 drones, a few frames (CI)
     .venv/bin/python benchmarks/frame.py --matcher learned --sizes 16
+    .venv/bin/python benchmarks/frame.py --matcher learned --sizes 16 --baseline
+        # also the former back-end (exact SVD solver, neighbours' pair ranges), side by side
 
 Every drone runs the real agent code in one process (the offline driver's message flow);
 drone 0's stages are timed: prior propagation + matching (predict), the PGO (update),
@@ -29,8 +31,12 @@ from swarm_runtime.messages import decode, encode  # noqa: E402
 from swarm_runtime.scenario import scenario_from_dict  # noqa: E402
 from swarm_runtime.world import World  # noqa: E402
 
+BASELINE_PGO = {"solver": "exact", "use_pair_ranges": True}  # the back-end before issue 7
 
-def scenario(n: int, frames: int, matcher: str = "simple@0.99") -> object:
+
+def scenario(
+    n: int, frames: int, matcher: str = "simple@0.99", pgo: dict[str, object] | None = None
+) -> object:
     return scenario_from_dict(
         {
             "name": f"bench-{n}",
@@ -40,12 +46,15 @@ def scenario(n: int, frames: int, matcher: str = "simple@0.99") -> object:
             "world": {"area_m": [70, 30, 3], "forest": {"count": 300, "clearance_m": 0.4}},
             "formation": {"drones": n, "radius_m": 3.0 + 0.25 * n, "spin_rad_s": 0.02},
             "sensors": {"camera": {"slots": max(8, n + 4)}},
+            "pgo": pgo or {},
         }
     )
 
 
-def run(n: int, frames: int, matcher: str = "simple@0.99") -> dict[str, np.ndarray]:
-    sc = scenario(n, frames, matcher)
+def run(
+    n: int, frames: int, matcher: str = "simple@0.99", pgo: dict[str, object] | None = None
+) -> dict[str, np.ndarray]:
+    sc = scenario(n, frames, matcher, pgo)
     cores = [AgentCore(sc, i) for i in range(n)]  # type: ignore[arg-type]
     t: dict[str, list[float]] = defaultdict(list)
     for wf in World(sc).frames():  # type: ignore[arg-type]
@@ -86,16 +95,26 @@ def main() -> None:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--matcher", default="simple@0.99", help="simple@T | learned | none")
     p.add_argument("--sizes", type=int, nargs="*", help="drone counts (default 4 8 16 32)")
+    p.add_argument(
+        "--baseline",
+        action="store_true",
+        help="also time the former back-end (exact solver, pair ranges) on the same frames",
+    )
     args = p.parse_args()
     sizes, frames = ((4, 8), 12) if args.quick else ((4, 8, 16, 32), 40)
     if args.sizes:
         sizes = tuple(args.sizes)
-    print(f"{'drones':>6} {'stage':>8} {'median ms':>10} {'p99 ms':>8}")
+    configs: list[tuple[str, dict[str, object] | None]] = [("default", None)]
+    if args.baseline:
+        configs.append(("baseline", BASELINE_PGO))
+    print(f"{'drones':>6} {'back-end':>9} {'stage':>8} {'median ms':>10} {'p99 ms':>8}")
     for n in sizes:
-        res = run(n, frames if n < 32 else max(12, frames // 2), args.matcher)
-        for stage in ("predict", "pgo", "codec", "total"):
-            v = res[stage]
-            print(f"{n:>6} {stage:>8} {np.median(v):>10.2f} {np.percentile(v, 99):>8.2f}")
+        for name, pgo in configs:
+            res = run(n, frames if n < 32 else max(12, frames // 2), args.matcher, pgo)
+            for stage in ("predict", "pgo", "codec", "total"):
+                v = res[stage]
+                med, p99 = np.median(v), np.percentile(v, 99)
+                print(f"{n:>6} {name:>9} {stage:>8} {med:>10.2f} {p99:>8.2f}")
 
 
 if __name__ == "__main__":

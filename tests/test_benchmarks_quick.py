@@ -22,11 +22,15 @@ def _run(args: list[str]) -> str:
 
 @pytest.mark.slow
 def test_frame_benchmark_quick_runs_and_prints_every_stage() -> None:
-    lines = [x.split() for x in _run(["benchmarks/frame.py", "--quick"]).splitlines()[1:]]
-    assert {(int(x[0]), x[1]) for x in lines} == {
-        (n, s) for n in (4, 8) for s in ("predict", "pgo", "codec", "total")
+    out = _run(["benchmarks/frame.py", "--quick", "--baseline"])
+    lines = [x.split() for x in out.splitlines()[1:]]
+    assert {(int(x[0]), x[1], x[2]) for x in lines} == {
+        (n, b, s)
+        for n in (4, 8)
+        for b in ("default", "baseline")
+        for s in ("predict", "pgo", "codec", "total")
     }
-    assert all(float(x[2]) > 0 for x in lines)
+    assert all(float(x[3]) > 0 for x in lines)
 
 
 def _bench(args: list[str]) -> list[list[str]]:

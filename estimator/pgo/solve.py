@@ -15,12 +15,15 @@ Two solver paths (``PgoConfig.solver``), both ``scipy.optimize.least_squares``:
   information at x0. The affine change of variables keeps every factor and the minimum,
   and makes the Jacobian in y nearly orthonormal, so the trust-region subproblem is solved
   by a few LSMR iterations ("trf", ``tr_solver="lsmr"``) instead of an SVD of the dense
-  Jacobian at each step. The initial trust radius is the Gauss-Newton step bound
-  ``sqrt(2 cost0)`` (``x_scale``), so the first step is not clipped.
+  Jacobian at each step. The initial trust radius (``x_scale``) is twice
+  ``sqrt(2 cost0)``, the length in y of a Gauss-Newton step that removes the whole cost,
+  so the first step is not clipped (measured: with once that bound the first step left
+  twice the final cost on 16-drone graphs; with twice it, about 1.1 x).
 - ``"exact"``: least_squares in x with the exact trust-region solver (an SVD per step).
 
-Measured on a 16-drone graph (96 unknowns, 659 residuals, 6 evaluations; benchmarks/frame.py
-and docs/performance.md): about 13 ms (preconditioned) against 27 ms (exact) per solve.
+Measured on 16-drone graphs (96 unknowns, about 440 residuals, 5-6 evaluations;
+benchmarks/frame.py and docs/performance.md): about 9 ms (preconditioned) against 16-20 ms
+(exact) per solve, side by side.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_factor, cho_solve, cholesky, solve_triangular
+from scipy.linalg import LinAlgError, cholesky, solve_triangular
 from scipy.optimize import OptimizeResult, least_squares
 from scipy.sparse import csr_matrix
 
@@ -429,15 +432,19 @@ def _covariance_blocks(J: np.ndarray, p: int, M: np.ndarray | None = None) -> np
     and the blocks are those of the covariance of x, M inv(J^T J) M^T.
     """
     H = J.T @ J
+    n = H.shape[0]
+    Mt = np.eye(n) if M is None else M.T
     try:
-        C = cho_solve(cho_factor(H), np.eye(H.shape[0]))
+        # inv(H) = K^-T K^-1 with H = K K^T, so the covariance of x is G^T G, G = K^-1 M^T
+        G = solve_triangular(cholesky(H, lower=True), Mt, lower=True)
+        Gb = G[:, : 6 * p].reshape(n, p, 6)
+        out: np.ndarray = np.einsum("kpi,kpj->pij", Gb, Gb)
+        return out
     except LinAlgError:
-        C = np.linalg.pinv(H)
-    if M is not None:
-        C = M @ C @ M.T
-    blk = 6 * np.arange(p)[:, None] + np.arange(6)
-    out: np.ndarray = C[blk[:, :, None], blk[:, None, :]]
-    return out
+        C = Mt.T @ np.linalg.pinv(H) @ Mt
+        blk = 6 * np.arange(p)[:, None] + np.arange(6)
+        out = C[blk[:, :, None], blk[:, None, :]]
+        return out
 
 
 def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
@@ -498,8 +505,10 @@ def _solve_whitened(
     J0 = prob._fill(x0)
     # every factor at full weight: at the solution most robust residuals are inliers
     M = _whitening(J0.T @ J0)  # (n_x, n_x) upper triangular, M^T H0 M = I
-    JM_fixed = J0 @ M  # prior and ego rows are constant in x, so in y
     v = prob.varying
+    JM_fixed = np.zeros((prob.n_res, prob.n_x))  # prior and ego rows: constant in x, so in y
+    JM_fixed[: v.start] = J0[: v.start] @ M
+    JM_fixed[v.stop :] = J0[v.stop :] @ M
 
     def fun(y: np.ndarray) -> np.ndarray:
         return prob.residual(x0 + M @ y)
@@ -521,8 +530,8 @@ def _solve_whitened(
         jac=jac,
         method=config.method,
         loss=huber or "linear",
-        # trust radius in y: the Gauss-Newton step is at most sqrt(2 cost0) long there
-        x_scale=max(1.0, np.sqrt(2.0 * cost0)),
+        # initial trust radius in y: twice the length of a step removing the whole cost
+        x_scale=max(1.0, 2.0 * np.sqrt(2.0 * cost0)),
         max_nfev=config.max_nfev,
         ftol=config.tol,
         xtol=config.tol,
