@@ -77,3 +77,18 @@ def test_matcher_benchmark_quick_times_and_calibrates() -> None:
     cal = rows["los-5"]
     assert int(cal[0]) > 50 and 0 < int(cal[1]) <= int(cal[0])
     assert float(cal[2]) > 0 and -1.0 <= float(cal[5]) <= 1.0
+
+
+@pytest.mark.slow
+def test_pgo_benchmark_quick_sizes_graphs_and_plots(tmp_path: Path) -> None:
+    plot = tmp_path / "pgo.png"
+    out = _run(["benchmarks/pgo.py", "--quick", "--plot", str(plot)])
+    rows = [x.split() for x in out.splitlines() if x.split() and x.split()[0].isdigit()]
+    assert [int(r[0]) for r in rows] == [4, 8]
+    for r in rows:
+        unknowns, factors, residuals = int(r[1]), int(r[2]), int(r[3])
+        assert unknowns == 6 * (int(r[0]) - 1) + 6  # the neighbours and the ego variable
+        assert residuals >= unknowns and factors > 0
+        assert float(r[5]) > 0 and float(r[7]) > 0
+    assert int(rows[1][3]) > int(rows[0][3])  # more drones, more factors
+    assert "log-log slope" in out and plot.stat().st_size > 1000
