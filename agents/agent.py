@@ -12,6 +12,7 @@ packet loss is applied on receipt by a seeded draw per (link, topic, frame).
 
 from __future__ import annotations
 
+import importlib
 import json
 import logging
 import signal
@@ -323,6 +324,23 @@ def _write_stats(path: Path, agent: Agent, bus: Bus) -> None:
     path.write_text(json.dumps(data, indent=1), encoding="utf-8")
 
 
+def preload_solver() -> threading.Thread:
+    """Import the PGO solver (scipy.optimize, about 0.3 s) in a background thread.
+
+    The agent's estimator imports it on its first solve (:func:`estimator.local.solve`);
+    started here, the import runs while the agent opens its session, declares its keys
+    and waits for the first frame, so neither the start nor the first frame waits for it.
+    """
+    thread = threading.Thread(
+        target=importlib.import_module,
+        args=("estimator.pgo.solver",),
+        name="solver-import",
+        daemon=True,
+    )
+    thread.start()
+    return thread
+
+
 def run_agent(
     scenario: Scenario,
     drone: int,
@@ -341,6 +359,7 @@ def run_agent(
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
+    preload_solver()
     with open_session(session) as zs:
         bus = Bus(zs)
         agent = Agent(scenario, drone, bus, run_id, rejoin=rejoin)

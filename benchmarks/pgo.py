@@ -30,7 +30,7 @@ from frame import run  # noqa: E402
 
 import estimator.local as local  # noqa: E402
 from estimator.pgo import PgoConfig, PoseGraph, SolveResult  # noqa: E402
-from estimator.pgo.solve import _Problem  # noqa: E402
+from estimator.pgo.solver import _Problem  # noqa: E402
 
 Recorded = list[tuple[PoseGraph, PgoConfig]]
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from estimator.geometry import make_pose
 from estimator.matching.base import Matcher, MatchInput, MatchResult
-from estimator.pgo.solve import PgoConfig, PoseGraph, solve
+from estimator.pgo.graph import PgoConfig, PoseGraph, SolveResult
 from estimator.propagation import (
     ProcessNoise,
     bound_covariance,
@@ -359,6 +359,14 @@ class LocalEstimator:
 
 
 _Factors = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def solve(graph: PoseGraph, config: PgoConfig) -> SolveResult:
+    """:func:`estimator.pgo.solver.solve`, imported on first use: scipy.optimize takes about
+    0.3 s to import, which an agent spends in the background while it joins the network."""
+    from estimator.pgo.solver import solve as solve_graph
+
+    return solve_graph(graph, config)
 
 
 def _inflate(cov: np.ndarray, factor: float) -> np.ndarray:

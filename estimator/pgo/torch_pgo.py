@@ -1,12 +1,12 @@
 """The pose-graph optimization in torch: differentiable, for training the learned matcher.
 
 The factors are those of :mod:`estimator.pgo.factors` (same parametrization, same
-whitening, same residual order as :mod:`estimator.pgo.solve`) written with torch ops, so
+whitening, same residual order as :mod:`estimator.pgo.solver`) written with torch ops, so
 gradients flow from the optimized poses back into the matcher's positions and variances.
 
 Two solvers:
 
-- :func:`solve_graph`: any :class:`~estimator.pgo.solve.PoseGraph` (priors, detections,
+- :func:`solve_graph`: any :class:`~estimator.pgo.solver.PoseGraph` (priors, detections,
   ranges, shares, pair ranges, ego variable), Levenberg-Marquardt on the Huber cost with
   the Jacobian from autograd. It reaches the scipy solution (tested to 1e-4); used to
   check the torch factors against the scipy PGO.
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from estimator.pgo.solve import PoseGraph
+from estimator.pgo.graph import PoseGraph
 
 
 def skew(v: torch.Tensor) -> torch.Tensor:

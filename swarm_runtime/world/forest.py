@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.world.trajectory import formation_poses_w, frame_times_s
@@ -61,6 +60,8 @@ def random_trees(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
     height = scenario.world.area_m[2]
     if forest.count == 0:
         return np.zeros((0, 4))
+    from scipy.spatial import cKDTree  # here: agents import this package, not the forest
+
     paths = cKDTree(path_samples_xy(scenario))
     kept: list[np.ndarray] = []
     n_kept = 0

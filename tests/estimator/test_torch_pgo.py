@@ -6,7 +6,7 @@ import numpy as np
 import torch
 
 from estimator.geometry import so3_exp
-from estimator.pgo.solve import PgoConfig, PoseGraph, _Problem, solve
+from estimator.pgo.solver import PgoConfig, PoseGraph, _Problem, solve
 from estimator.pgo.torch_pgo import TorchGraph, graph_residual, solve_graph, solve_positions
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from estimator.geometry import so3_exp, so3_log
 from estimator.pgo import PgoConfig, PoseGraph, solve
-from estimator.pgo.solve import _Problem, _whitening, masked_huber
+from estimator.pgo.solver import _Problem, _whitening, masked_huber
 from tests.helpers import assert_jacobian_close, numeric_jacobian, random_rotations, truth_graph
 
 LINEAR = PgoConfig(huber_delta=float("inf"), max_nfev=100)
