@@ -118,11 +118,24 @@ def share_factor(
     sigma: (S,) isotropic standard deviation of z [m].
     """
     R_i = R0_i @ so3_exp(phi_i)
+    return share_factor_at(R_i, right_jacobian(phi_i), t_i, t_j, z, sigma)
+
+
+def share_factor_at(
+    R_i: np.ndarray,
+    Jr_i: np.ndarray,
+    t_i: np.ndarray,
+    t_j: np.ndarray,
+    z: np.ndarray,
+    sigma: np.ndarray,
+) -> ShareEval:
+    """:func:`share_factor` given R_i = R0_i Exp(phi_i) (S, 3, 3) and Jr(phi_i) (S, 3, 3),
+    so a solver computes both once per variable rather than once per share."""
     Rt = np.swapaxes(R_i, 1, 2)
     u = (Rt @ (t_j - t_i)[:, :, None])[:, :, 0]
     inv_s = (1.0 / sigma)[:, None, None]
     residual = (z - u) * inv_s[:, :, 0]
-    jac_phi_i = -(skew(u) @ right_jacobian(phi_i)) * inv_s
+    jac_phi_i = -(skew(u) @ Jr_i) * inv_s
     jac_t_j = -Rt * inv_s
     return ShareEval(residual=residual, jac_phi_i=jac_phi_i, jac_t_i=-jac_t_j, jac_t_j=jac_t_j)
 

@@ -36,7 +36,7 @@ from scipy.linalg import LinAlgError, cholesky, solve_triangular
 from scipy.optimize import OptimizeResult, least_squares
 from scipy.sparse import csr_matrix
 
-from estimator.geometry import skew, so3_exp
+from estimator.geometry import right_jacobian, skew, so3_exp
 from estimator.pgo.factors import (
     PairRangeEval,
     PointEval,
@@ -46,7 +46,7 @@ from estimator.pgo.factors import (
     pair_range_factor,
     prior_factor,
     range_factor,
-    share_factor,
+    share_factor_at,
 )
 from estimator.pgo.graph import ROBUST_METHODS, PgoConfig, PoseGraph, SolveResult
 
@@ -198,10 +198,11 @@ class _Problem:
         src = g.share_src
         t_b = np.zeros((g.pair_src.size, 3))
         t_b[self.pr_has_b] = t[g.pair_dst[self.pr_has_b]]
+        R, Jr = g.prior_R @ so3_exp(phi), right_jacobian(phi)  # once per variable
         return (
             detection_factor(t[g.obs_idx], g.obs_t, self.sig_o),
             range_factor(t[g.range_idx], g.range_m, self.sig_d),
-            share_factor(g.prior_R[src], phi[src], t[src], t_dst, g.share_t, self.sig_s),
+            share_factor_at(R[src], Jr[src], t[src], t_dst, g.share_t, self.sig_s),
             pair_range_factor(t[g.pair_src], t_b, g.pair_m, self.sig_pr),
         )
 
@@ -356,9 +357,12 @@ def _solve_whitened(
     cost0 = 0.5 * float(np.sum(huber(r0 * r0)[0] if huber is not None else r0 * r0))
     kwargs: dict[str, Any] = {}
     if config.method == "trf":
-        kwargs = {"tr_solver": "lsmr", "tr_options": {"regularize": False}}
+        # whitened, the step's least-squares problem is well conditioned: LSMR to 1e-4
+        # (scipy's 1e-6 took more iterations for the same solution, measured)
+        lsmr = {"atol": 1e-4, "btol": 1e-4}
+        kwargs = {"tr_solver": "lsmr", "tr_options": {"regularize": False, **lsmr}}
     elif config.method == "dogbox":
-        kwargs = {"tr_solver": "lsmr"}
+        kwargs = {"tr_solver": "lsmr", "tr_options": {"atol": 1e-4, "btol": 1e-4}}
     res = least_squares(
         fun,
         np.zeros(prob.n_x),
