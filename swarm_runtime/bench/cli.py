@@ -38,6 +38,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=str(DEFAULT_SCENARIO_DIR),
         help="folder with the shipped scenario files (default: the repository's scenarios/)",
     )
+    b.add_argument(
+        "--count-model",
+        help="weights (.npz from `swarm train --drones N`) of a model trained on one drone "
+        "count, also run with the PGO on the robot-count scenes (forest-4/8/12/16)",
+    )
     b.set_defaults(func=cmd_bench)
 
 
@@ -81,8 +86,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("results") / args.suite
     if out.exists() and not out.is_dir():
         return _fail(f"--out {out} exists and is not a folder")
+    count_model = Path(args.count_model) if args.count_model else None
+    if count_model is not None and not count_model.is_file():
+        return _fail(f"--count-model {count_model}: no such weights file (swarm train writes it)")
     config = BenchConfig(
-        out, Path(args.scenario_dir), seeds, bool(args.quick), jobs, Suite(args.suite)
+        out, Path(args.scenario_dir), seeds, bool(args.quick), jobs, Suite(args.suite), count_model
     )
     console = Console()
     progress = Progress(

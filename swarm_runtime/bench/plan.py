@@ -31,22 +31,31 @@ class Suite(StrEnum):
 
 @dataclass(frozen=True)
 class Method:
-    """A front end (``matcher`` spec) with or without the PGO back end."""
+    """A front end (``matcher`` spec) with or without the PGO back end.
+
+    model: for ``learned`` only, a tag for other weights than the installed ones (the
+    robot-count study's model trained on one drone count, ``--count-model``); "" = the
+    installed weights.
+    """
 
     matcher: str
     pgo: bool
+    model: str = ""
 
     @property
     def key(self) -> str:
-        """Directory and CSV name: ``simple@0.99+pgo``, ``learned``, ``none``."""
-        return self.matcher + ("+pgo" if self.pgo else "")
+        """Directory and CSV name: ``simple@0.99+pgo``, ``learned``, ``learned-d8+pgo``."""
+        return (
+            self.matcher + (f"-{self.model}" if self.model else "") + ("+pgo" if self.pgo else "")
+        )
 
     @property
     def label(self) -> str:
         """Table name: ``PVO``, ``simple@0.99``, ``simple@0.99 + PGO``."""
         if self.matcher == "none":
             return "PVO"
-        return self.matcher + (" + PGO" if self.pgo else "")
+        name = self.matcher + (f" ({self.model})" if self.model else "")
+        return name + (" + PGO" if self.pgo else "")
 
 
 FRONT_ENDS = ("simple@0.9", "simple@0.99", "learned")
@@ -104,7 +113,9 @@ class BenchConfig:
 
     out: output folder. seeds: runs per (scene, method), seeds s0, s0 + 1, ... where s0
     is the scenario's own seed. jobs: worker processes. scenario_dir: the shipped
-    ``scenarios/`` folder.
+    ``scenarios/`` folder. count_model: weights (.npz of ``swarm train --drones N``) of a
+    model trained on one drone count, run with the PGO on the robot-count scenes (the
+    paper's train-on-one-count study); None = no such runs.
     """
 
     out: Path
@@ -113,6 +124,18 @@ class BenchConfig:
     quick: bool = False
     jobs: int = 2
     suite: Suite = Suite.PAPER
+    count_model: Path | None = None
+
+
+def count_model_tag(path: Path) -> str:
+    """``d8`` for a model trained on 8-drone scenes (its model card's ``drones``), else
+    ``alt``."""
+    card = path.parent / "model_card.json"
+    try:
+        drones = json.loads(card.read_text(encoding="utf-8"))["config"]["drones"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return "alt"
+    return "d" + "-".join(str(int(n)) for n in drones) if drones else "mix"
 
 
 @dataclass(frozen=True)
@@ -175,11 +198,20 @@ def plan_scenes(config: BenchConfig) -> tuple[Scene, ...]:
 def build_jobs(config: BenchConfig, weights_sha256: str | None) -> list[Job]:
     """Every (scene, method, seed) job; raises ScenarioError for a bad scenario file."""
     jobs = []
+    count = config.count_model
     for scene in plan_scenes(config):
         base_seed = scene_scenario(scene, config).seed
+        methods = METHODS
+        if count is not None and scene.drones is not None:
+            methods += (Method("learned", True, count_model_tag(count)),)
         for seed in range(base_seed, base_seed + config.seeds):
-            for method in METHODS:
-                sc = scene_scenario(scene, config, (f"seed={seed}", f"matcher={method.matcher}"))
+            for method in methods:
+                extra: tuple[str, ...] = (f"seed={seed}", f"matcher={method.matcher}")
+                sha = weights_sha256
+                if method.model and count is not None:
+                    extra += (f"estimator.learned_weights={count.resolve()}",)
+                    sha = sha256_file(count)
+                sc = scene_scenario(scene, config, extra)
                 learned = method.matcher == "learned"
                 identity = {
                     "scene": scene.name,
@@ -187,7 +219,7 @@ def build_jobs(config: BenchConfig, weights_sha256: str | None) -> list[Job]:
                     "seed": seed,
                     "pgo": method.pgo,
                     "scenario_sha256": hashlib.sha256(dump_scenario(sc).encode()).hexdigest(),
-                    "weights_sha256": weights_sha256 if learned else None,
+                    "weights_sha256": sha if learned else None,
                 }
                 run_dir = config.out / "runs" / scene.name / method.key / str(seed)
                 jobs.append(Job(scene, method, seed, sc, run_dir, identity))

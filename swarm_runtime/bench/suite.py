@@ -35,6 +35,7 @@ from swarm_runtime.bench.plan import (
     Method,
     Scene,
     build_jobs,
+    count_model_tag,
     plan_scenes,
     scene_scenario,
     sha256_file,
@@ -133,7 +134,7 @@ def run_bench(config: BenchConfig, on_progress: OnProgress | None = None) -> Ben
     config.out.mkdir(parents=True, exist_ok=True)
     scenes = plan_scenes(config)
     records = tables.load_records(jobs)
-    note = _robot_note(sha, command)
+    note = _robot_note(sha, command, config.count_model)
     written = tables.write_tables(
         [
             tables.rpe_table(records, scenes),
@@ -173,15 +174,26 @@ def _preamble(config: BenchConfig, sha: str) -> str:
     )
 
 
-def _robot_note(sha: str, command: str) -> str:
+def _robot_note(sha: str, command: str, count_model: Path | None = None) -> str:
     from swarm_runtime.training.data import DRONE_COUNTS
 
     counts = ", ".join(str(n) for n in sorted(set(DRONE_COUNTS)))
-    return (
-        f"The learned model is the installed one (sha256 {sha[:12]}; its card says it was "
+    note = (
+        f"`learned` is the installed model (sha256 {sha[:12]}; its card says it was "
         f"trained by `{command}`), trained on scenes with mixed drone counts ({counts}; "
-        "swarm_runtime/training/data.py DRONE_COUNTS), not one model per drone count as in "
-        "the paper's study."
+        "swarm_runtime/training/data.py DRONE_COUNTS)."
+    )
+    if count_model is None:
+        return note + " No model trained on one drone count was given (--count-model)."
+    card = count_model.parent / "model_card.json"
+    cmd = "?"
+    if card.is_file():
+        cmd = str(json.loads(card.read_text(encoding="utf-8")).get("command", "?"))
+    tag = count_model_tag(count_model)
+    return note + (
+        f" `learned-{tag}` is a model trained on one drone count (sha256 "
+        f"{sha256_file(count_model)[:12]}, `{cmd}`), tested on every count: the paper's "
+        "train-on-one-count study."
     )
 
 

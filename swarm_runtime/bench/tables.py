@@ -200,16 +200,22 @@ def pgo_table(records: Sequence[RunRecord], scenes: Sequence[Scene]) -> Table:
 
 
 def robot_count_table(records: Sequence[RunRecord], scenes: Sequence[Scene], note: str) -> Table:
-    """RPE and F1 of every front end with PGO against the formation size (forest scenes)."""
+    """RPE and F1 of every front end with PGO against the formation size (forest scenes).
+
+    A model trained on one drone count (``swarm bench --count-model``, method keys such as
+    ``learned-d8+pgo``) gets its own columns after the installed front ends.
+    """
+    count_models = sorted(
+        {r.method[: -len("+pgo")] for r in records if r.method.startswith("learned-")} - {"learned"}
+    )
+    fronts = (*FRONT_ENDS, *count_models)
     rows, csv_rows = [], []
     for scene in sorted((s for s in scenes if s.drones), key=lambda s: s.drones or 0):
-        rpe = [
-            stat(r.rpe_rmse_m for r in _select(records, scene.name, f"{fe}+pgo"))
-            for fe in FRONT_ENDS
-        ]
-        f1 = [stat(r.f1 for r in _select(records, scene.name, f"{fe}+pgo")) for fe in FRONT_ENDS]
+        sel = {fe: _select(records, scene.name, f"{fe}+pgo") for fe in fronts}
+        rpe = [stat(r.rpe_rmse_m for r in sel[fe]) for fe in fronts]
+        f1 = [stat(r.f1 for r in sel[fe]) for fe in fronts]
         rows.append((str(scene.drones), scene.name, *(s.text() for s in rpe + f1)))
-        for fe, r, f in zip(FRONT_ENDS, rpe, f1, strict=True):
+        for fe, r, f in zip(fronts, rpe, f1, strict=True):
             csv_rows.append((scene.drones, scene.name, fe, *_csv_stat(r), *_csv_stat(f)))
     return Table(
         "robot_count",
@@ -217,8 +223,8 @@ def robot_count_table(records: Sequence[RunRecord], scenes: Sequence[Scene], not
         (
             "drones",
             "scene",
-            *(f"RPE {fe}" for fe in FRONT_ENDS),
-            *(f"F1 {fe}" for fe in FRONT_ENDS),
+            *(f"RPE {fe}" for fe in fronts),
+            *(f"F1 {fe}" for fe in fronts),
         ),
         tuple(rows),
         ("drones", "scene", "front_end", *_cols("rpe_m"), *_cols("f1")),

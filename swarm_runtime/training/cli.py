@@ -46,6 +46,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="length of each scene [s]",
     )
     t.add_argument(
+        "--drones",
+        type=int,
+        nargs="+",
+        default=[],
+        metavar="N",
+        help="train on scenes of these drone counts only (default: a mix of 4 to 16)",
+    )
+    t.add_argument(
         "--install",
         action="store_true",
         help=f"copy the weights and model card into the package ({default_weights_path().parent})",
@@ -72,7 +80,12 @@ def cmd_train(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         frame_stride=args.frame_stride,
         scene_duration_s=args.scene_duration_s,
+        drones=tuple(args.drones),
     )
+    if any(not 2 <= n <= 64 for n in cfg.drones):
+        print(f"error: swarm train: --drones must be between 2 and 64, got {args.drones}",
+              file=sys.stderr)  # fmt: skip
+        return 2
     for name in ("train_scenes", "val_scenes", "epochs_paper", "batch_size", "threads",
                  "frame_stride", "scene_duration_s"):  # fmt: skip
         if not getattr(cfg, name) >= 1:

@@ -28,9 +28,11 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     max_steps: int = 0  # > 0: stop each stage after this many steps (smoke tests)
+    drones: tuple[int, ...] = ()  # drone counts of the scenes; () = data.DRONE_COUNTS mix
     net: GnnConfig = field(default_factory=GnnConfig)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["net"] = self.net.to_dict()
+        d["drones"] = list(self.drones)
         return d

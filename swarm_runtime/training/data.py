@@ -53,14 +53,22 @@ class Sample:
     ranges: np.ndarray
 
 
-def training_scenes(count: int, duration_s: float = 10.0, start: int = 0) -> list[Scenario]:
-    """``count`` random training scenes (seeds SEED_BASE + start + k), deterministic."""
-    return [_scene(SEED_BASE + start + k, duration_s) for k in range(count)]
+def training_scenes(
+    count: int, duration_s: float = 10.0, start: int = 0, drones: tuple[int, ...] = ()
+) -> list[Scenario]:
+    """``count`` random training scenes (seeds SEED_BASE + start + k), deterministic.
+
+    drones: the drone counts to draw from (default DRONE_COUNTS; one count for a model
+    trained on one swarm size, as in the paper's robot-count study).
+    """
+    return [_scene(SEED_BASE + start + k, duration_s, drones) for k in range(count)]
 
 
-def _scene(seed: int, duration_s: float) -> Scenario:
+def _scene(seed: int, duration_s: float, drones: tuple[int, ...] = ()) -> Scenario:
     rng = np.random.default_rng(seed)
-    n = int(rng.choice(DRONE_COUNTS))
+    n = int(rng.choice(DRONE_COUNTS))  # drawn always, so the other draws stay the same
+    if drones:
+        n = int(drones[seed % len(drones)])
     kind = str(rng.choice(["open", "forest", "forest", "dense"]))
     length = 2.0 * duration_s * 0.9
     world: dict[str, Any] = {"area_m": [length + 30.0, 30.0, 3.0]}

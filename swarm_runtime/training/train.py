@@ -38,6 +38,7 @@ from estimator.metrics import spearman
 from estimator.pgo.torch_pgo import solve_positions
 from swarm_runtime.training.config import TrainConfig
 from swarm_runtime.training.data import (
+    DRONE_COUNTS,
     SEED_BASE,
     Sample,
     closed_loop_samples,
@@ -258,7 +259,7 @@ class Trainer:
     # -- data --------------------------------------------------------------------------
     def paper_data(self) -> tuple[list[Sample], list[Sample]]:
         c = self.cfg
-        scenes = training_scenes(c.train_scenes + c.val_scenes, c.scene_duration_s)
+        scenes = training_scenes(c.train_scenes + c.val_scenes, c.scene_duration_s, 0, c.drones)
 
         def build(sc: list[Any], seed: int) -> Callable[[], list[Sample]]:
             def run() -> list[Sample]:
@@ -277,8 +278,8 @@ class Trainer:
         weights = self.out / "checkpoints" / "stage1.npz"
         if not (self.out / "data" / "finetune-train.pkl").is_file():
             save_weights(weights, export_weights(self.net), c.net.to_dict())
-        scenes = training_scenes(c.finetune_scenes, c.scene_duration_s, start=500)
-        val_scenes = training_scenes(max(1, c.val_scenes // 2), c.scene_duration_s, start=900)
+        scenes = training_scenes(c.finetune_scenes, c.scene_duration_s, 500, c.drones)
+        val_scenes = training_scenes(max(1, c.val_scenes // 2), c.scene_duration_s, 900, c.drones)
 
         def build(sc: list[Any]) -> Callable[[], list[Sample]]:
             def run() -> list[Sample]:
@@ -412,6 +413,7 @@ class Trainer:
             "config": c.to_dict(),
             "data": {
                 "generator": "swarm_runtime.training.data (this project's simulator)",
+                "drone_counts": list(c.drones) or sorted(set(DRONE_COUNTS)),
                 "paper_scene_seeds": [SEED_BASE, SEED_BASE + c.train_scenes + c.val_scenes - 1],
                 "finetune_scene_seeds": [SEED_BASE + 500, SEED_BASE + 500 + c.finetune_scenes - 1],
                 "val_scene_seeds": [SEED_BASE + c.train_scenes, SEED_BASE + 900],
@@ -451,6 +453,8 @@ def _cli_args(c: TrainConfig) -> list[str]:
     for name in names:
         if getattr(c, name) != getattr(d, name):
             args.append(f"--{name.replace('_', '-')} {getattr(c, name)}")
+    if c.drones:
+        args.append("--drones " + " ".join(str(n) for n in c.drones))
     return args
 
 

@@ -274,3 +274,36 @@ def test_second_invocation_runs_nothing_new(quick_bench: Path) -> None:
     assert "0 runs executed, 14 already done, 0 failed" in res.stdout
     assert {p: p.stat().st_mtime_ns for p in before} == before
     assert (quick_bench / "cases" / "cases.json").stat().st_mtime_ns == cases_before
+
+
+def test_count_model_adds_runs_on_the_robot_count_scenes_only(tmp_path: Path) -> None:
+    model_dir = tmp_path / "train-d8"
+    model_dir.mkdir()
+    weights = model_dir / "learned-v1.npz"
+    weights.write_bytes(b"not really weights")  # only hashed here
+    card = {"command": "swarm train --drones 8", "config": {"drones": [8]}}
+    (model_dir / "model_card.json").write_text(json.dumps(card))
+    config = BenchConfig(tmp_path / "out", SCENARIOS, seeds=2, count_model=weights)
+    jobs = build_jobs(config, "w" * 64)
+    extra = [j for j in jobs if j.method.model]
+    assert len(jobs) == 6 * 7 * 2 + len(extra)
+    assert {j.scene.name for j in extra} == {"forest-4", "forest-8", "forest-12", "forest-16"}
+    assert {j.method.key for j in extra} == {"learned-d8+pgo"} and len(extra) == 4 * 2
+    assert all(j.scenario.estimator.learned_weights == str(weights.resolve()) for j in extra)
+    assert all(j.identity["weights_sha256"] != "w" * 64 for j in extra)
+    assert extra[0].method.label == "learned (d8) + PGO"
+    records = [
+        tables.RunRecord(
+            j.scene.name, j.scenario.n_drones, j.method.key, j.seed, 0.1, 0.9, 0.9, 0.9, 1.0
+        )
+        for j in jobs
+        if j.method.pgo
+    ]
+    rc = tables.robot_count_table(records, SCENES, "note")
+    assert "RPE learned-d8" in rc.header and "F1 learned-d8" in rc.header
+    assert [r[0] for r in rc.rows] == ["4", "8", "12", "16"]
+
+
+def test_missing_count_model_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["bench", "paper", "--out", str(tmp_path / "o"), "--count-model", "nope.npz"])
+    assert rc == 2 and "--count-model" in capsys.readouterr().err

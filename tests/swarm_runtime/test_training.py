@@ -106,3 +106,20 @@ def test_swarm_train_cli_writes_weights_card_plot_and_resumes(tmp_path: Path) ->
     assert len(json.loads((out / "history.json").read_text())) == 3  # nothing retrained
     bad = subprocess.run([*cmd[:6], "--batch-size", "0"], capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode == 2 and "--batch-size must be >= 1" in bad.stderr
+
+
+def test_one_drone_count_keeps_every_other_draw_of_the_scene() -> None:
+    mixed = training_scenes(6)
+    eight = training_scenes(6, drones=(8,))
+    assert {s.n_drones for s in eight} == {8}
+    assert [s.seed for s in eight] == [s.seed for s in mixed]
+    for a, b in zip(mixed, eight, strict=True):  # same world and conditions, other size
+        assert a.world.forest.count == b.world.forest.count
+
+
+def test_swarm_train_rejects_a_bad_drone_count(capsys: pytest.CaptureFixture[str]) -> None:
+    from swarm_runtime.training.cli import main
+
+    assert main(["train", "--drones", "1", "--out", "/nonexistent/x"]) == 2
+    err = capsys.readouterr().err
+    assert "--drones" in err and len(err.strip().splitlines()) == 1
