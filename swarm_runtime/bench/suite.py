@@ -261,9 +261,12 @@ def _write_manifest(
         "seeds": config.seeds,
         "jobs": config.jobs,
         "scenes": [s.name for s in plan_scenes(config)],
-        "methods": [m.key for m in METHODS],
+        "methods": list(dict.fromkeys(j.method.key for j in jobs)),
         "learned_weights_sha256": sha,
         "learned_model_command": command,
+        "count_model": None
+        if config.count_model is None
+        else {"path": str(config.count_model), "sha256": sha256_file(config.count_model)},
         "runs_planned": len(jobs),
         "runs_executed": result.ran,
         "runs_skipped": result.skipped,
