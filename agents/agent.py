@@ -328,8 +328,8 @@ def preload_solver() -> threading.Thread:
     """Import the PGO solver (scipy.optimize, about 0.3 s) in a background thread.
 
     The agent's estimator imports it on its first solve (:func:`estimator.local.solve`);
-    started here, the import runs while the agent opens its session, declares its keys
-    and waits for the first frame, so neither the start nor the first frame waits for it.
+    started by :func:`join`, the import runs while the agent declares its keys and waits
+    for the first frame, so neither the start nor (measured) the first frame waits for it.
     """
     thread = threading.Thread(
         target=importlib.import_module,
@@ -339,6 +339,18 @@ def preload_solver() -> threading.Thread:
     )
     thread.start()
     return thread
+
+
+def join(scenario: Scenario, drone: int, bus: Bus, run_id: str, rejoin: bool = False) -> Agent:
+    """Build the agent on an open bus, start the solver import, declare the agent's keys.
+
+    The import starts after the agent is built (matcher weights loaded), so the two do not
+    contend for the interpreter; it then runs while the agent waits for its first frame.
+    """
+    agent = Agent(scenario, drone, bus, run_id, rejoin=rejoin)
+    preload_solver()
+    agent.declare()
+    return agent
 
 
 def run_agent(
@@ -359,13 +371,11 @@ def run_agent(
 
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, on_signal)
-    preload_solver()
     with open_session(session) as zs:
         bus = Bus(zs)
-        agent = Agent(scenario, drone, bus, run_id, rejoin=rejoin)
+        agent = join(scenario, drone, bus, run_id, rejoin)
         agent.stop = stop_requested
         try:
-            agent.declare()
             agent.run_forever()
         finally:
             bus.close()

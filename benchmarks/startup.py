@@ -2,15 +2,17 @@
 
     .venv/bin/python benchmarks/startup.py            # 10 starts per matcher
     .venv/bin/python benchmarks/startup.py --quick    # 2 starts, learned only (CI)
+    .venv/bin/python benchmarks/startup.py --baseline # also the former start, interleaved
 
 Each start is a fresh interpreter that does what `python -m agents` does before its first
 frame: import the agent, load a scenario (forest-16 with the matcher, the learned weights
-loaded), start the solver import in the background (`agents.agent.preload_solver`), open a
-Zenoh peer session on a free loopback port and declare the agent's subscribers and token.
-It then prints a line; the parent times the interval from its spawn to that line (ready).
-The child also reports when the background solver import finished (solver, from the
-same start), its peak RSS when ready and its peak RSS once one 16-drone PGO solve has run
-(the whole agent loaded). Printed: medians over the starts [s, MiB].
+loaded), open a Zenoh peer session on a free loopback port, build the agent, start the
+solver import in the background and declare the agent's subscribers and token
+(`agents.agent.join`, what `run_agent` does). It then prints a line; the parent times
+the interval from its spawn to that line (ready). The child also reports when the
+background solver import finished (solver, from the same start), its peak RSS when ready
+and its peak RSS once one 16-drone PGO solve has run (the whole agent loaded).
+Printed: medians over the starts [s, MiB].
 """
 
 from __future__ import annotations
@@ -33,7 +35,11 @@ import os, sys, time, json
 t0 = float(sys.argv[1])
 for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(v, "1")
-from agents.agent import Agent, preload_solver
+eager = sys.argv[5] == "eager"
+if eager:  # the former start: scipy's solver and spatial modules on the main path
+    import scipy.spatial
+    import estimator.pgo.solver
+from agents.agent import Agent, join
 from swarm_runtime.scenario import load_scenario
 from swarm_runtime.transport import Bus, SessionConfig, open_session
 
@@ -43,15 +49,20 @@ def hwm():
             return int(line.split()[1]) / 1024.0
 
 sc = load_scenario(sys.argv[2], ["matcher=" + sys.argv[3]])
-loader = preload_solver()
 with open_session(SessionConfig(mode="peer", listen=("tcp/127.0.0.1:" + sys.argv[4],))) as zs:
     bus = Bus(zs)
-    agent = Agent(sc, 0, bus, "startup")
-    agent.declare()
+    if eager:
+        agent = Agent(sc, 0, bus, "startup")
+        agent.declare()
+    else:
+        agent = join(sc, 0, bus, "startup")
     ready = time.time() - t0
     rss_ready = hwm()
     print("READY", flush=True)
-    loader.join()
+    import threading
+    for t in threading.enumerate():
+        if t.name == "solver-import":
+            t.join()
     solver = time.time() - t0
     import numpy as np
     from estimator.pgo import PoseGraph, solve
@@ -70,11 +81,16 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start_once(matcher: str, scenario: Path) -> dict[str, float]:
-    """One fresh agent start; the child's figures plus ``spawn_to_ready`` [s]."""
+def start_once(matcher: str, scenario: Path, eager: bool = False) -> dict[str, float]:
+    """One fresh agent start; the child's figures plus ``spawn_to_ready`` [s].
+
+    eager: import the solver (scipy.optimize) and scipy.spatial before the agent, on the
+    main path, as agents did before the background import (the baseline).
+    """
     t0 = time.time()
+    mode = "eager" if eager else "lazy"
     proc = subprocess.Popen(
-        [sys.executable, "-c", CHILD, repr(t0), str(scenario), matcher, str(free_port())],
+        [sys.executable, "-c", CHILD, repr(t0), str(scenario), matcher, str(free_port()), mode],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         text=True,
@@ -100,22 +116,33 @@ def main() -> None:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--starts", type=int, default=10)
     p.add_argument("--scenario", default=str(ROOT / "scenarios" / "forest-16.yaml"))
+    p.add_argument(
+        "--baseline",
+        action="store_true",
+        help="also start agents the former way (scipy imported before ready), interleaved",
+    )
     args = p.parse_args()
     starts, matchers = (
         (2, ("learned",)) if args.quick else (args.starts, ("learned", "simple@0.99"))
     )
+    modes = (False, True) if args.baseline else (False,)
     head = ("matcher", "starts", "ready_s", "solver_s", "rss_ready", "rss_MiB")
-    print(" ".join(f"{h:>{w}}" for h, w in zip(head, (12, 6, 8, 8, 9, 8), strict=True)))
+    print(" ".join(f"{h:>{w}}" for h, w in zip(head, (22, 6, 8, 8, 9, 8), strict=True)))
     for m in matchers:
-        runs = [start_once(m, Path(args.scenario)) for _ in range(starts)]
+        runs: dict[bool, list[dict[str, float]]] = {e: [] for e in modes}
+        for _ in range(starts):  # interleaved, so both modes see the same machine
+            for e in modes:
+                runs[e].append(start_once(m, Path(args.scenario), e))
+        for e in modes:
 
-        def med(key: str, runs: list[dict[str, float]] = runs) -> float:
-            return float(np.median([r[key] for r in runs]))
+            def med(key: str, rs: list[dict[str, float]] = runs[e]) -> float:
+                return float(np.median([r[key] for r in rs]))
 
-        print(
-            f"{m:>12} {starts:>6} {med('spawn_to_ready'):>8.3f} {med('solver'):>8.3f} "
-            f"{med('rss_ready'):>9.1f} {med('rss'):>8.1f}"
-        )
+            name = m + (" (former)" if e else "")
+            print(
+                f"{name:>22} {starts:>6} {med('spawn_to_ready'):>8.3f} {med('solver'):>8.3f} "
+                f"{med('rss_ready'):>9.1f} {med('rss'):>8.1f}"
+            )
     print(f"load average: {os.getloadavg()[0]:.2f}")
 
 

@@ -92,3 +92,12 @@ def test_pgo_benchmark_quick_sizes_graphs_and_plots(tmp_path: Path) -> None:
         assert float(r[5]) > 0 and float(r[7]) > 0
     assert int(rows[1][3]) > int(rows[0][3])  # more drones, more factors
     assert "log-log slope" in out and plot.stat().st_size > 1000
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+def test_startup_benchmark_quick_starts_agents() -> None:
+    out = _run(["benchmarks/startup.py", "--quick"])
+    line = next(x.split() for x in out.splitlines() if x.split() and x.split()[0] == "learned")
+    starts, ready, solver, rss_ready, rss = int(line[1]), *map(float, line[2:6])
+    assert starts == 2 and 0 < ready <= solver + 1e-3 and 10 < rss_ready <= rss
