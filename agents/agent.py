@@ -324,31 +324,22 @@ def _write_stats(path: Path, agent: Agent, bus: Bus) -> None:
     path.write_text(json.dumps(data, indent=1), encoding="utf-8")
 
 
-def preload_solver() -> threading.Thread:
-    """Import the PGO solver (scipy.optimize, about 0.3 s) in a background thread.
+def load_solver() -> None:
+    """Import the PGO solver (scipy.optimize and friends, about 0.25 s).
 
-    The agent's estimator imports it on its first solve (:func:`estimator.local.solve`);
-    started by :func:`join`, the import runs while the agent declares its keys and waits
-    for the first frame, so neither the start nor (measured) the first frame waits for it.
+    The estimator imports it lazily (:func:`estimator.local.solve`), so tools that only
+    build estimators skip scipy. An agent loads it in :func:`join` before it declares its
+    liveliness, so the world never starts a flight that the agent's first solve would
+    stall: measured, loading it in a background thread after the declaration made 8
+    agents on 2 cores miss the deadlines of the first 17 realtime frames.
     """
-    thread = threading.Thread(
-        target=importlib.import_module,
-        args=("estimator.pgo.solver",),
-        name="solver-import",
-        daemon=True,
-    )
-    thread.start()
-    return thread
+    importlib.import_module("estimator.pgo.solver")
 
 
 def join(scenario: Scenario, drone: int, bus: Bus, run_id: str, rejoin: bool = False) -> Agent:
-    """Build the agent on an open bus, start the solver import, declare the agent's keys.
-
-    The import starts after the agent is built (matcher weights loaded), so the two do not
-    contend for the interpreter; it then runs while the agent waits for its first frame.
-    """
+    """Build the agent on an open bus, load the solver, declare the agent's keys (ready)."""
     agent = Agent(scenario, drone, bus, run_id, rejoin=rejoin)
-    preload_solver()
+    load_solver()
     agent.declare()
     return agent
 

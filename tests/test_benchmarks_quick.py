@@ -99,5 +99,5 @@ def test_pgo_benchmark_quick_sizes_graphs_and_plots(tmp_path: Path) -> None:
 def test_startup_benchmark_quick_starts_agents() -> None:
     out = _run(["benchmarks/startup.py", "--quick"])
     line = next(x.split() for x in out.splitlines() if x.split() and x.split()[0] == "learned")
-    starts, ready, solver, rss_ready, rss = int(line[1]), *map(float, line[2:6])
-    assert starts == 2 and 0 < ready <= solver + 1e-3 and 10 < rss_ready <= rss
+    starts, ready, p90, rss_ready, rss = int(line[1]), *map(float, line[2:6])
+    assert starts == 2 and 0 < ready <= p90 and 10 < rss_ready <= rss

@@ -9,15 +9,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_the_agent_builds_without_scipy_and_loads_the_solver_in_the_background() -> None:
+def test_the_estimator_builds_without_scipy_and_the_agent_loads_the_solver() -> None:
     code = """
 import sys
-from agents.agent import preload_solver
+from agents.agent import load_solver
 from agents.core import AgentCore
 from swarm_runtime.scenario import load_scenario
 core = AgentCore(load_scenario("scenarios/forest-8.yaml", ["matcher=learned"]), 0)
 assert not [m for m in sys.modules if m.startswith("scipy")], "scipy imported at start"
-preload_solver().join()
+load_solver()
 assert "estimator.pgo.solver" in sys.modules and "scipy.optimize" in sys.modules
 from estimator.pgo import solve
 from estimator.pgo.solver import solve as solver_solve
