@@ -17,6 +17,7 @@ import secrets
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -219,7 +220,12 @@ def run_swarm(
     failures: list[str] = []
     t0 = time.perf_counter()
     finished = False
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # Ctrl-C and SIGTERM only set a flag that the supervision loop checks: an exception
+    # raised at an arbitrary bytecode can leave the inbox queue's lock held (inside
+    # Queue.get), and Zenoh's callback threads then block on it, so undeclaring the
+    # subscribers hangs (seen in CI: the launcher outlived a SIGINT by 15-30 s).
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, _flag(stop)) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         with open_session(router) as zs:
             bus = Bus(zs)
@@ -232,14 +238,15 @@ def run_swarm(
                 world_argv = [*feeder, "--run-id", run_id, *world_net]
                 world = _spawn("world", world_argv, log_dir)
                 sup.all.append(world)
-                finished = _supervise(bus, rec, tap, world, sup, failures, on_progress)
+                finished = _supervise(bus, rec, tap, world, sup, failures, on_progress, stop)
             finally:
                 bus.close()
     except (KeyboardInterrupt, _InterruptedError):
         failures.append("interrupted")
         log.warning("interrupted: stopping every child")
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         stop_children(sup.all, grace_s=GRACE_S if finished else 0.5)
         wall = time.perf_counter() - t0
         frames = sum(1 for v in rec.frames_done.values() if v >= sc.n_drones)
@@ -252,8 +259,13 @@ def run_swarm(
     return RunResult(run_dir, finished, frames, wall, tuple(failures))
 
 
-def _raise_interrupt(signum: int, _frame: FrameType | None) -> None:
-    raise _InterruptedError()
+def _flag(stop: threading.Event) -> Callable[[int, FrameType | None], None]:
+    """A signal handler that sets ``stop`` (the loop raises _InterruptedError there)."""
+
+    def handler(_signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    return handler
 
 
 def _supervise(
@@ -264,10 +276,14 @@ def _supervise(
     sup: _Supervisor,
     failures: list[str],
     on_progress: Callable[[Recorder, int], None] | None,
+    stop: threading.Event,
 ) -> bool:
-    """Record until the world exits; True when it finished normally."""
+    """Record until the world exits; True when it finished normally. Raises
+    _InterruptedError once ``stop`` is set (Ctrl-C, SIGTERM)."""
     last_progress = 0.0
     while True:
+        if stop.is_set():
+            raise _InterruptedError()
         item = bus.get(0.05)
         while item is not None:
             _record(rec, tap, item)
