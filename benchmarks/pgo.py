@@ -113,9 +113,8 @@ def main() -> None:
     )
     for n in sizes:
         graphs = record_graphs(n, frames if n < 24 else max(8, frames // 2))
-        size = {
-            k: float(np.median([sizes_of(g)[k] for g, _ in graphs])) for k in sizes_of(graphs[0][0])
-        }
+        per_graph = [sizes_of(g) for g, _ in graphs]
+        size = {k: float(np.median([d[k] for d in per_graph])) for k in per_graph[0]}
         ms, nfev = time_solves(graphs, "preconditioned")
         ms_x, nfev_x = time_solves(graphs, "exact")
         per = ms * 1e3 / (size["residuals"] * nfev)

@@ -362,8 +362,8 @@ _Factors = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def solve(graph: PoseGraph, config: PgoConfig) -> SolveResult:
-    """:func:`estimator.pgo.solver.solve`, imported on first use: scipy.optimize takes about
-    0.3 s to import, which an agent spends in the background while it joins the network."""
+    """:func:`estimator.pgo.solver.solve`, imported on first use (scipy.optimize takes about
+    0.25 s to import; an agent loads it before it declares itself ready)."""
     from estimator.pgo.solver import solve as solve_graph
 
     return solve_graph(graph, config)

@@ -1,8 +1,8 @@
 """The pose graph of one reference drone, the solver settings and the result (no scipy).
 
-Kept apart from :mod:`estimator.pgo.solver` so that an agent can build its estimator without
-importing scipy.optimize (about 0.3 s); the solver module is loaded on first use, or ahead
-of it in the background (see agents.agent).
+Kept apart from :mod:`estimator.pgo.solver` so that the estimator can be built without
+importing scipy.optimize (about 0.25 s); the solver module is loaded on first use (an agent
+loads it before it declares itself ready, see ``agents.agent.join``).
 """
 
 from __future__ import annotations

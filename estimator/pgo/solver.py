@@ -103,8 +103,6 @@ class _Problem:
         self.sh_ti_cols = self.sh_phi_cols + 3
         self.has_dst = g.share_dst >= 0
         self.sh_tj_cols = 6 * g.share_dst[self.has_dst][:, None] + 3 + a3
-        rows = np.arange(self.n_res)
-        self.robust_mask = (rows >= 6 * p) & (rows < 6 * p + 3 * m + k + 3 * s + q)
         self.pr_rows = 6 * p + 3 * m + k + 3 * s + np.arange(q)
         self.pr_a_cols = 6 * g.pair_src[:, None] + 3 + np.arange(3)
         self.pr_has_b = g.pair_dst >= 0
@@ -112,18 +110,24 @@ class _Problem:
         self.sig_pr = np.sqrt(g.pair_var)
         self.ego_A = self._ego_jac() if self.ego else np.zeros((p, 6, 6))
         self.J_prior = self._prior_jacobian()
-        # rows whose Jacobian depends on x: the measurement factors (priors and ego are fixed)
+        # rows whose Jacobian depends on x: the measurement factors (priors and ego are fixed);
+        # the robust loss applies to exactly these
         self.varying = slice(6 * p, 6 * p + 3 * m + k + 3 * s + q)
-        self._J = self.J_prior.copy()  # every call writes the same entries (fixed pattern)
-        self._sparse_rows, self._sparse = self._varying_pattern()
+        self.robust_mask = np.zeros(self.n_res, dtype=bool)
+        self.robust_mask[self.varying] = True
+        self._rows, self._cols = self._pattern()
+        order = np.lexsort((self._cols, self._rows))  # CSR order: by row, then column
+        self._csr_order = order
+        n_rows = self.varying.stop - self.varying.start
+        indptr = np.searchsorted(self._rows[order] - self.varying.start, np.arange(n_rows + 1))
+        self._sparse = csr_matrix(
+            (np.zeros(order.size), self._cols[order], indptr), shape=(n_rows, self.n_x)
+        )
         self._cached: tuple[np.ndarray, _Evals] | None = None
 
-    def _varying_pattern(self) -> tuple[np.ndarray, csr_matrix]:
-        """The entries :meth:`_fill` writes in the varying rows, as a CSR pattern.
-
-        Returns the absolute row of each stored entry and a (rows of ``varying``, n_x) CSR
-        matrix with that pattern, whose ``data`` :meth:`varying_sparse` overwrites.
-        """
+    def _pattern(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rows and columns of the x-dependent Jacobian entries, flat, in the order of
+        :meth:`_values` (each block broadcast to the shape of its values)."""
         blocks = [
             (self.obs_rows[:, :, None], self.obs_cols[:, None, :]),
             (self.rng_rows[:, None], self.rng_cols),
@@ -133,24 +137,29 @@ class _Problem:
             (self.pr_rows[:, None], self.pr_a_cols),
             (self.pr_rows[self.pr_has_b][:, None], self.pr_b_cols),
         ]
-        rows, cols = [], []
-        for r, c in blocks:
-            rr, cc = np.broadcast_arrays(r, c)
-            rows.append(rr.ravel())
-            cols.append(cc.ravel())
-        row, col = np.concatenate(rows), np.concatenate(cols)
-        order = np.lexsort((col, row))
-        row, col = row[order], col[order]
-        n_rows = self.varying.stop - self.varying.start
-        indptr = np.searchsorted(row - self.varying.start, np.arange(n_rows + 1))
-        A = csr_matrix((np.zeros(row.size), col, indptr), shape=(n_rows, self.n_x))
-        self._sparse_cols = col
-        return row, A
+        pairs = [np.broadcast_arrays(r, c) for r, c in blocks]
+        return (
+            np.concatenate([r.ravel() for r, _ in pairs]),
+            np.concatenate([c.ravel() for _, c in pairs]),
+        )
+
+    def _values(self, x: np.ndarray) -> np.ndarray:
+        """The x-dependent Jacobian entries at x, flat, in the order of :meth:`_pattern`."""
+        ob, rg, sh, pe = self._evals(x)
+        blocks = (
+            ob.jac_t,
+            rg.jac_t,
+            sh.jac_phi_i,
+            sh.jac_t_i,
+            sh.jac_t_j[self.has_dst],
+            pe.jac_a,
+            pe.jac_b[self.pr_has_b],
+        )
+        return np.concatenate([b.ravel() for b in blocks])
 
     def varying_sparse(self, x: np.ndarray) -> csr_matrix:
         """The Jacobian rows ``varying`` at x as CSR (shared; valid until the next call)."""
-        J = self._fill(x)
-        self._sparse.data[:] = J[self._sparse_rows, self._sparse_cols]
+        self._sparse.data[:] = self._values(x)[self._csr_order]
         return self._sparse
 
     def _ego_jac(self) -> np.ndarray:
@@ -244,20 +253,8 @@ class _Problem:
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         """(n_res, n_x) dense Jacobian at x (a new array)."""
-        return self._fill(x).copy()
-
-    def _fill(self, x: np.ndarray) -> np.ndarray:
-        """The Jacobian at x in the shared buffer (valid until the next call)."""
-        ob, rg, sh, pe = self._evals(x)
-        J = self._J  # prior and ego blocks fixed; the other entries rewritten every call
-        J[self.obs_rows[:, :, None], self.obs_cols[:, None, :]] = ob.jac_t
-        J[self.rng_rows[:, None], self.rng_cols] = rg.jac_t
-        J[self.sh_rows[:, :, None], self.sh_phi_cols[:, None, :]] = sh.jac_phi_i
-        J[self.sh_rows[:, :, None], self.sh_ti_cols[:, None, :]] = sh.jac_t_i
-        J[self.pr_rows[:, None], self.pr_a_cols] = pe.jac_a
-        J[self.pr_rows[self.pr_has_b][:, None], self.pr_b_cols] = pe.jac_b[self.pr_has_b]
-        rows_j = self.sh_rows[self.has_dst]
-        J[rows_j[:, :, None], self.sh_tj_cols[:, None, :]] = sh.jac_t_j[self.has_dst]
+        J = self.J_prior.copy()  # the prior (and ego) blocks do not depend on x
+        J[self._rows, self._cols] = self._values(x)
         return J
 
 
@@ -338,7 +335,7 @@ def _solve_whitened(
     Returns x (n_x,), the posterior blocks (P, 6, 6) and scipy's result (cost, nfev in y).
     """
     r0 = prob.residual(x0)
-    J0 = prob._fill(x0)
+    J0 = prob.jacobian(x0)
     # every factor at full weight: at the solution most robust residuals are inliers
     M = _whitening(J0.T @ J0)  # (n_x, n_x) upper triangular, M^T H0 M = I
     v = prob.varying
@@ -356,13 +353,13 @@ def _solve_whitened(
 
     cost0 = 0.5 * float(np.sum(huber(r0 * r0)[0] if huber is not None else r0 * r0))
     kwargs: dict[str, Any] = {}
-    if config.method == "trf":
+    if config.method in ROBUST_METHODS:  # "lm" has no trust-region solver to choose
         # whitened, the step's least-squares problem is well conditioned: LSMR to 1e-4
         # (scipy's 1e-6 took more iterations for the same solution, measured)
-        lsmr = {"atol": 1e-4, "btol": 1e-4}
-        kwargs = {"tr_solver": "lsmr", "tr_options": {"regularize": False, **lsmr}}
-    elif config.method == "dogbox":
-        kwargs = {"tr_solver": "lsmr", "tr_options": {"atol": 1e-4, "btol": 1e-4}}
+        options: dict[str, Any] = {"atol": 1e-4, "btol": 1e-4}
+        if config.method == "trf":
+            options["regularize"] = False
+        kwargs = {"tr_solver": "lsmr", "tr_options": options}
     res = least_squares(
         fun,
         np.zeros(prob.n_x),

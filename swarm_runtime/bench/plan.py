@@ -127,12 +127,21 @@ class BenchConfig:
     count_model: Path | None = None
 
 
+def model_card(weights: Path) -> dict[str, Any]:
+    """The model card (``model_card.json`` beside the weights, as ``swarm train`` writes
+    it); {} when there is none."""
+    card = weights.parent / "model_card.json"
+    if not card.is_file():
+        return {}
+    doc: dict[str, Any] = json.loads(card.read_text(encoding="utf-8"))
+    return doc
+
+
 def count_model_tag(path: Path) -> str:
     """``d8`` for a model trained on 8-drone scenes (its model card's ``drones``), else
     ``alt``."""
-    card = path.parent / "model_card.json"
     try:
-        drones = json.loads(card.read_text(encoding="utf-8"))["config"]["drones"]
+        drones = model_card(path)["config"]["drones"]
     except (OSError, ValueError, KeyError, TypeError):
         return "alt"
     return "d" + "-".join(str(int(n)) for n in drones) if drones else "mix"
@@ -199,6 +208,7 @@ def build_jobs(config: BenchConfig, weights_sha256: str | None) -> list[Job]:
     """Every (scene, method, seed) job; raises ScenarioError for a bad scenario file."""
     jobs = []
     count = config.count_model
+    count_sha = sha256_file(count) if count is not None else None
     for scene in plan_scenes(config):
         base_seed = scene_scenario(scene, config).seed
         methods = METHODS
@@ -210,7 +220,7 @@ def build_jobs(config: BenchConfig, weights_sha256: str | None) -> list[Job]:
                 sha = weights_sha256
                 if method.model and count is not None:
                     extra += (f"estimator.learned_weights={count.resolve()}",)
-                    sha = sha256_file(count)
+                    sha = count_sha
                 sc = scene_scenario(scene, config, extra)
                 learned = method.matcher == "learned"
                 identity = {

@@ -36,6 +36,7 @@ from swarm_runtime.bench.plan import (
     Scene,
     build_jobs,
     count_model_tag,
+    model_card,
     plan_scenes,
     scene_scenario,
     sha256_file,
@@ -79,11 +80,7 @@ def weights_info() -> tuple[str, str]:
             f"no learned-matcher weights at {path}; train and install them first "
             "(swarm train --install)"
         )
-    card = path.parent / "model_card.json"
-    command = (
-        json.loads(card.read_text(encoding="utf-8")).get("command", "?") if card.is_file() else "?"
-    )
-    return sha256_file(path), str(command)
+    return sha256_file(path), str(model_card(path).get("command", "?"))
 
 
 def _case_request(config: BenchConfig, sha: str) -> case_mod.CaseRequest:
@@ -185,10 +182,7 @@ def _robot_note(sha: str, command: str, count_model: Path | None = None) -> str:
     )
     if count_model is None:
         return note + " No model trained on one drone count was given (--count-model)."
-    card = count_model.parent / "model_card.json"
-    cmd = "?"
-    if card.is_file():
-        cmd = str(json.loads(card.read_text(encoding="utf-8")).get("command", "?"))
+    cmd = str(model_card(count_model).get("command", "?"))
     tag = count_model_tag(count_model)
     return note + (
         f" `learned-{tag}` is a model trained on one drone count (sha256 "

@@ -206,7 +206,7 @@ def robot_count_table(records: Sequence[RunRecord], scenes: Sequence[Scene], not
     ``learned-d8+pgo``) gets its own columns after the installed front ends.
     """
     count_models = sorted(
-        {r.method[: -len("+pgo")] for r in records if r.method.startswith("learned-")} - {"learned"}
+        {r.method.removesuffix("+pgo") for r in records if r.method.startswith("learned-")}
     )
     fronts = (*FRONT_ENDS, *count_models)
     rows, csv_rows = [], []
