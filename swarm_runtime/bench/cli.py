@@ -87,8 +87,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         return _fail(f"--out {out} exists and is not a folder")
     count_model = Path(args.count_model) if args.count_model else None
-    if count_model is not None and not count_model.is_file():
-        return _fail(f"--count-model {count_model}: no such weights file (swarm train writes it)")
+    if count_model is not None:
+        if not count_model.is_file():
+            return _fail(f"--count-model {count_model}: no such file (swarm train writes it)")
+        from estimator.matching.learned import load_weights
+
+        try:  # before any run: a bad file would otherwise fail every job of that model
+            load_weights(count_model)
+        except ValueError as exc:
+            return _fail(f"--count-model: {exc}; give the learned-v1.npz that swarm train wrote")
     config = BenchConfig(
         out, Path(args.scenario_dir), seeds, bool(args.quick), jobs, Suite(args.suite), count_model
     )

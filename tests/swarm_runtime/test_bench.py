@@ -307,3 +307,15 @@ def test_count_model_adds_runs_on_the_robot_count_scenes_only(tmp_path: Path) ->
 def test_missing_count_model_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["bench", "paper", "--out", str(tmp_path / "o"), "--count-model", "nope.npz"])
     assert rc == 2 and "--count-model" in capsys.readouterr().err
+
+
+def test_unreadable_count_model_exits_2_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "learned-v1.npz"
+    bad.write_bytes(b"not an npz")
+    out = tmp_path / "o"
+    rc = main(["bench", "paper", "--out", str(out), "--count-model", str(bad)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--count-model" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()  # nothing ran, nothing written
