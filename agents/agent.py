@@ -24,6 +24,7 @@ from types import FrameType
 
 from agents.core import AgentCore
 from swarm_runtime import keys
+from swarm_runtime.allocator import tune_allocator
 from swarm_runtime.errors import MessageError
 from swarm_runtime.faults import LossModel
 from swarm_runtime.messages import (
@@ -355,6 +356,7 @@ def run_agent(
     """Join the network, run until the world says ``end`` (or SIGTERM/SIGINT), clean up."""
     if not 0 <= drone < scenario.n_drones:
         raise ValueError(f"drone id {drone} outside [0, {scenario.n_drones}) of the scenario")
+    tune_allocator()  # numpy's 100 kB - 2 MB temporaries from the heap, not mmap
     stop_requested = threading.Event()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:

@@ -47,6 +47,7 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
         share_inflation=s.pgo.share_inflation,
         pgo=PgoConfig(
             huber_delta=s.pgo.huber_delta,
+            huber_curvature=s.pgo.huber_curvature,
             max_nfev=s.pgo.max_nfev,
             tol=s.pgo.tolerance,
             solver=s.pgo.solver,

@@ -8,8 +8,9 @@
 
 Every drone runs the real agent code in one process (the offline driver's message flow);
 drone 0's stages are timed: prior propagation + matching (predict), the PGO (update),
-and message encode + decode. Prints medians and p99 in milliseconds. Single BLAS thread,
-as in the agent processes.
+and message encode + decode. Prints medians and p99 in milliseconds. Single BLAS thread
+and glibc's malloc thresholds tuned (swarm_runtime.allocator), as in the agent processes;
+``--plain-malloc`` leaves malloc as it is, for a before/after figure.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from collections import defaultdict  # noqa: E402
 import numpy as np  # noqa: E402
 
 from agents.core import AgentCore  # noqa: E402
+from swarm_runtime.allocator import tune_allocator  # noqa: E402
 from swarm_runtime.feed import sensor_messages  # noqa: E402
 from swarm_runtime.messages import decode, encode  # noqa: E402
 from swarm_runtime.scenario import scenario_from_dict  # noqa: E402
@@ -100,7 +102,14 @@ def main() -> None:
         action="store_true",
         help="also time the former back-end (exact solver, pair ranges) on the same frames",
     )
+    p.add_argument(
+        "--plain-malloc",
+        action="store_true",
+        help="leave glibc's malloc thresholds as they are (agents tune them at start)",
+    )
     args = p.parse_args()
+    if not args.plain_malloc:
+        tune_allocator()
     sizes, frames = ((4, 8), 12) if args.quick else ((4, 8, 16, 32), 40)
     if args.sizes:
         sizes = tuple(args.sizes)

@@ -31,6 +31,7 @@ from frame import run  # noqa: E402
 import estimator.local as local  # noqa: E402
 from estimator.pgo import PgoConfig, PoseGraph, SolveResult  # noqa: E402
 from estimator.pgo.solver import _Problem  # noqa: E402
+from swarm_runtime.allocator import tune_allocator  # noqa: E402
 
 Recorded = list[tuple[PoseGraph, PgoConfig]]
 
@@ -103,6 +104,7 @@ def main() -> None:
     p.add_argument("--sizes", type=int, nargs="*", help="drone counts (default 4 8 12 16 24 32)")
     p.add_argument("--plot", default="runs/bench/pgo.png", help="where the plot goes")
     args = p.parse_args()
+    tune_allocator()  # as the agents do
     sizes, frames = ((4, 8), 8) if args.quick else ((4, 8, 12, 16, 24, 32), 24)
     if args.sizes:
         sizes = tuple(args.sizes)

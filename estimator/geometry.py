@@ -111,6 +111,20 @@ def right_jacobian(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) - b[..., None, None] * K + c[..., None, None] * (K @ K)
 
 
+def so3_exp_and_right_jacobian(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`so3_exp` and :func:`right_jacobian` of the same phi (..., 3), sharing the
+    angle, its coefficients and skew(phi). Returns two (..., 3, 3)."""
+    phi = np.asarray(phi, dtype=float)
+    theta = np.linalg.norm(phi, axis=-1)
+    a, b, c = _angle_coeffs(theta)
+    K = skew(phi)
+    K2 = K @ K
+    b_ = b[..., None, None]
+    R = np.eye(3) + a[..., None, None] * K + b_ * K2
+    Jr = np.eye(3) - b_ * K + c[..., None, None] * K2
+    return R, Jr
+
+
 def make_pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Homogeneous pose from rotation and translation.
 

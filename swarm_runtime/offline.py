@@ -17,6 +17,7 @@ from pathlib import Path
 from agents.agent import STATE_PERIOD_FRAMES
 from agents.core import AgentCore
 from swarm_runtime import keys
+from swarm_runtime.allocator import tune_allocator
 from swarm_runtime.faults import LossModel
 from swarm_runtime.feed import FeedFrame, world_feed
 from swarm_runtime.messages import (
@@ -56,6 +57,7 @@ def run_offline(
     record: also write every message to ``run_dir / recording.mcap``; an exception
         leaves it as a crash would, readable up to the last whole frame.
     """
+    tune_allocator()  # as an agent process does (swarm_runtime.allocator)
     n, encoding = scenario.n_drones, scenario.network.encoding
     rec = Recorder(run_dir, scenario, pgo, network="offline")
     tap = McapRecorder(run_dir / RECORDING_NAME, scenario, run_id, "offline") if record else None

@@ -155,13 +155,22 @@ class PgoSettings(_Model):
     huber_delta: Annotated[PositiveFloat, Field(allow_inf_nan=True)] = Field(
         default=2.0, description="robust-loss threshold [sigma]; .inf disables the robust loss"
     )
+    huber_curvature: Annotated[float, Field(ge=0.0, lt=1.0)] = Field(
+        default=0.9,
+        description=(
+            "fraction of Huber's second derivative in the solver's step model; 0 gives "
+            "IRLS steps (docs/performance.md: 0.9 converges in fewer evaluations and closer "
+            "to the minimum)"
+        ),
+    )
     max_nfev: Annotated[int, Field(ge=1, le=1000)] = 20
     tolerance: Annotated[float, Field(gt=0.0, lt=1.0)] = Field(
-        default=1e-4,
+        default=1e-3,
         description=(
-            "scipy least_squares ftol = xtol = gtol. Measured: 1e-4 against scipy's 1e-8 "
-            "gives the same RPE on forest-8 and los-5 (0.250 m, 0.103 m) at 2.3 x less "
-            "time per 16-drone solve (33 ms against 76 ms median)"
+            "scipy least_squares ftol = xtol = gtol. Measured on 4-32 drone graphs with "
+            "huber_curvature 0.9: solutions within 0.07 posterior sigmas of the converged "
+            "minimum up to 16 drones (0.32 at 32), closer than 1e-4 with IRLS steps "
+            "(docs/performance.md)"
         ),
     )
     share_inflation: Annotated[float, Field(ge=1.0)] = Field(

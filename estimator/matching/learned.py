@@ -63,10 +63,13 @@ def load_weights(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
 
 
 def _layer_norm(x: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
-    mu = x.mean(-1, keepdims=True)
-    var = ((x - mu) ** 2).mean(-1, keepdims=True)
-    out: np.ndarray = (x - mu) / np.sqrt(var + LN_EPS) * w + b
-    return out
+    """torch.nn.LayerNorm over the last axis of x (N, F); w, b: (F,)."""
+    xc = x - x.mean(-1, keepdims=True)
+    inv = 1.0 / np.sqrt(np.einsum("nf,nf->n", xc, xc) / x.shape[-1] + LN_EPS)
+    xc *= inv[:, None]
+    xc *= w
+    xc += b
+    return xc
 
 
 class NumpyNet:

@@ -140,18 +140,27 @@ class PoseGraph:
 class PgoConfig:
     """huber_delta: Huber threshold [sigmas] on non-prior residuals; inf/<=0 disables it.
 
+    huber_curvature: the fraction of Huber's second derivative in scipy's step model, in
+    [0, 1) (0: IRLS steps; see :func:`estimator.pgo.solver.masked_huber`). 0.9 measured
+    (docs/performance.md): fewer evaluations and a solution closer to the converged one
+    than 0 on 4-32 drone graphs, e.g. at 32 drones 5.9 evaluations instead of 8.9, within
+    0.32 instead of 1.37 posterior sigmas.
+
     method: scipy's "trf", "dogbox" or "lm" (no robust loss). solver: "preconditioned"
     (whitened coordinates, LSMR trust-region steps for trf/dogbox) or "exact" (the SVD
     trust-region solver in the original coordinates); see the module docstring.
     """
 
     huber_delta: float = 2.0
+    huber_curvature: float = 0.9
     max_nfev: int = 20
     method: str = "trf"
     tol: float = 1e-8  # scipy's ftol = xtol = gtol
     solver: str = "preconditioned"
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.huber_curvature < 1.0:
+            raise ValueError(f"huber_curvature {self.huber_curvature} outside [0, 1)")
         if self.solver not in SOLVERS:
             raise ValueError(f"solver {self.solver!r} is not one of {SOLVERS}")
 

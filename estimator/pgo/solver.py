@@ -2,41 +2,46 @@
 
 Variables are the P neighbours of k (see :mod:`estimator.pgo.factors` for the
 parametrization); k itself is fixed at the origin. The problem is solved with
-``scipy.optimize.least_squares`` (dense analytic Jacobian, assembled by block placement) and a
-Huber loss applied to detection, range and share residuals only, never to priors.
+``scipy.optimize.least_squares`` (analytic Jacobian, assembled by blocks) and a Huber loss
+applied to detection, range and share residuals only, never to priors. scipy's step model
+keeps a fraction ``PgoConfig.huber_curvature`` of Huber's second derivative
+(:func:`masked_huber`).
 
-The posterior covariance is ``inv(J^T J)`` of the final *robust-weighted* Jacobian returned by
-scipy (``res.jac``), so down-weighted outliers also contribute less information.
+The posterior covariance is ``inv(J^T J)`` of the final Jacobian with each row scaled by
+its IRLS weight sqrt(rho'), so down-weighted outliers also contribute less information.
 
 Two solver paths (``PgoConfig.solver``), both ``scipy.optimize.least_squares``:
 
 - ``"preconditioned"`` (default): least_squares runs in whitened coordinates
-  ``x = x0 + M y`` with ``M = L^-T`` and ``L L^T`` the robust-weighted Gauss-Newton
+  ``x = x0 + M y`` with ``M = L^-T`` and ``L L^T`` the robust-weighted (IRLS) Gauss-Newton
   information at x0. The affine change of variables keeps every factor and the minimum,
   and makes the Jacobian in y nearly orthonormal, so the trust-region subproblem is solved
   by a few LSMR iterations ("trf", ``tr_solver="lsmr"``) instead of an SVD of the dense
-  Jacobian at each step. The initial trust radius (``x_scale``) is twice
-  ``sqrt(2 cost0)``, the length in y of a Gauss-Newton step that removes the whole cost,
-  so the first step is not clipped (measured: with once that bound the first step left
-  twice the final cost on 16-drone graphs; with twice it, about 1.1 x).
+  Jacobian at each step. The rows of J M are built block by block from the rows of M that
+  each factor touches (:meth:`_Problem.varying_times`). It starts from the robust
+  Gauss-Newton step at x0, which whitened is one matrix-vector product (warm start: one
+  scipy iteration less). The initial trust radius: scipy starts it at ``|y_start|`` in y
+  (``norm(x0 / x_scale)`` in its scaled units), so the length of the warm-start step;
+  without one (y_start = 0) at ``x_scale``, twice ``sqrt(2 cost0)``, the length in y of a
+  Gauss-Newton step that removes the whole cost, so the first step is not clipped.
 - ``"exact"``: least_squares in x with the exact trust-region solver (an SVD per step).
 
-Measured on 16-drone graphs (96 unknowns, about 440 residuals, 5-6 evaluations;
-benchmarks/frame.py and docs/performance.md): about 9 ms (preconditioned) against 16-20 ms
-(exact) per solve, side by side.
+Measured on 16-drone graphs (96 unknowns, about 440 residuals; benchmarks/pgo.py and
+docs/performance.md): 3.8 evaluations and about 4.5 ms per solve (preconditioned, allocator
+tuned as in the agents) against 16-20 ms (exact).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import LinAlgError, cholesky, solve_triangular
+from scipy.linalg import LinAlgError, cholesky, lapack, solve_triangular
 from scipy.optimize import OptimizeResult, least_squares
-from scipy.sparse import csr_matrix
 
-from estimator.geometry import right_jacobian, skew, so3_exp
+from estimator.geometry import skew, so3_exp, so3_exp_and_right_jacobian
 from estimator.pgo.factors import (
     PairRangeEval,
     PointEval,
@@ -51,31 +56,66 @@ from estimator.pgo.factors import (
 from estimator.pgo.graph import ROBUST_METHODS, PgoConfig, PoseGraph, SolveResult
 
 
-def masked_huber(mask: np.ndarray, delta: float) -> Callable[[np.ndarray], np.ndarray]:
+def masked_huber(
+    mask: np.ndarray, delta: float, curvature: float = 0.0
+) -> Callable[[np.ndarray], np.ndarray]:
     """scipy loss callable: Huber (threshold delta on the whitened residual) where mask is True.
 
     mask: (m,) bool, residuals to robustify. The callable maps z = r^2 (m,) to rho (3, m).
+    curvature: the fraction of Huber's second derivative rho'' = -delta / (2 z^1.5) that is
+    reported beyond delta, in [0, 1).
 
-    rho[2] (the second derivative) is reported as 0, as Ceres does for concave losses:
-    scipy scales each Jacobian row by sqrt(rho' + 2 rho'' z), which is exactly 0 in Huber's
-    linear region, so every residual beyond delta would carry no curvature (slow trust-region
-    convergence from a far prior) and no information in the posterior covariance (a jump
-    at delta). With rho'' = 0 the rows are scaled by sqrt(rho') (IRLS weights).
+    scipy models each step with every Jacobian row scaled by sqrt(rho' + 2 rho'' z), which
+    is sqrt((1 - curvature) rho') beyond delta:
+
+    - curvature 0 (rho'' reported as 0, as Ceres does for concave losses): the rows are
+      scaled by sqrt(rho'), the IRLS weights. Every step is a reweighted Gauss-Newton step,
+      and the iterations converge linearly as the weights settle.
+    - curvature 1 (the exact rho''): residuals beyond delta carry no curvature at all, so
+      steps from a far prior are slow to converge (measured: 7.3 evaluations on the
+      16-drone graphs, against 4.4 with 0).
+    - in between, a Newton model of Huber's cost with part of the IRLS curvature kept
+      (measured on the 16-drone graphs, docs/performance.md).
+
+    The posterior covariance always uses the IRLS weights (see :func:`_covariance_blocks`),
+    whatever the curvature, so it has no jump at delta.
     """
+    if not 0.0 <= curvature < 1.0:
+        raise ValueError(f"huber curvature {curvature} outside [0, 1)")
 
     def loss(z: np.ndarray) -> np.ndarray:
         rho = np.empty((3, z.size))
         rho[0], rho[1], rho[2] = z, 1.0, 0.0
         out = mask & (z > delta * delta)
-        sz = np.sqrt(z[out])
+        zo = z[out]
+        sz = np.sqrt(zo)
         rho[0, out] = 2.0 * delta * sz - delta * delta
         rho[1, out] = delta / sz
+        if curvature:
+            rho[2, out] = -curvature * 0.5 * delta / (zo * sz)
         return rho
 
     return loss
 
 
 _Evals = tuple[PointEval, RangeEval, ShareEval, PairRangeEval]
+
+
+@dataclass(frozen=True)
+class _Gathered:
+    """Rows of the whitening M (n_x, n) per Jacobian block, see :meth:`_Problem.gather`.
+
+    obs: (3M, n) detection rows of J M (constant). rng: (K, 3, n) M at each ranged t_j.
+    phi: (S, 3, n) M at each share's phi_i; dt: (S, 3, n) M at t_j minus M at t_i.
+    pa, pb: (Q, 3, n) M at each pair range's two positions.
+    """
+
+    obs: np.ndarray
+    rng: np.ndarray
+    phi: np.ndarray
+    dt: np.ndarray
+    pa: np.ndarray
+    pb: np.ndarray
 
 
 class _Problem:
@@ -108,6 +148,8 @@ class _Problem:
         self.pr_has_b = g.pair_dst >= 0
         self.pr_b_cols = 6 * g.pair_dst[self.pr_has_b][:, None] + 3 + np.arange(3)
         self.sig_pr = np.sqrt(g.pair_var)
+        z = np.zeros((0, 3))
+        self._no_pairs = PairRangeEval(np.zeros(0), z, z) if q == 0 else None
         self.ego_A = self._ego_jac() if self.ego else np.zeros((p, 6, 6))
         self.J_prior = self._prior_jacobian()
         # rows whose Jacobian depends on x: the measurement factors (priors and ego are fixed);
@@ -116,13 +158,6 @@ class _Problem:
         self.robust_mask = np.zeros(self.n_res, dtype=bool)
         self.robust_mask[self.varying] = True
         self._rows, self._cols = self._pattern()
-        order = np.lexsort((self._cols, self._rows))  # CSR order: by row, then column
-        self._csr_order = order
-        n_rows = self.varying.stop - self.varying.start
-        indptr = np.searchsorted(self._rows[order] - self.varying.start, np.arange(n_rows + 1))
-        self._sparse = csr_matrix(
-            (np.zeros(order.size), self._cols[order], indptr), shape=(n_rows, self.n_x)
-        )
         self._cached: tuple[np.ndarray, _Evals] | None = None
 
     def _pattern(self) -> tuple[np.ndarray, np.ndarray]:
@@ -157,10 +192,38 @@ class _Problem:
         )
         return np.concatenate([b.ravel() for b in blocks])
 
-    def varying_sparse(self, x: np.ndarray) -> csr_matrix:
-        """The Jacobian rows ``varying`` at x as CSR (shared; valid until the next call)."""
-        self._sparse.data[:] = self._values(x)[self._csr_order]
-        return self._sparse
+    def gather(self, M: np.ndarray) -> _Gathered:
+        """The rows of M (n_x, n) that the x-dependent Jacobian blocks multiply, for
+        :meth:`varying_times`; constant while M is. The reference drone's rows are zero."""
+        M0 = np.concatenate([M, np.zeros((3, M.shape[1]))])
+        g = self.g
+        ref = M.shape[0] + np.arange(3)  # the zero rows: the target is the reference drone
+        tj = np.where(self.has_dst[:, None], 6 * g.share_dst[:, None] + 3 + np.arange(3), ref)
+        pb = np.where(self.pr_has_b[:, None], 6 * g.pair_dst[:, None] + 3 + np.arange(3), ref)
+        inv_o = 1.0 / self.sig_o
+        return _Gathered(
+            obs=(M0[self.obs_cols] * inv_o[:, None, None]).reshape(-1, M.shape[1]),
+            rng=M0[self.rng_cols],
+            phi=M0[self.sh_phi_cols],
+            dt=M0[tj] - M0[self.sh_ti_cols],
+            pa=M0[self.pr_a_cols],
+            pb=M0[pb],
+        )
+
+    def varying_times(self, x: np.ndarray, G: _Gathered, out: np.ndarray) -> None:
+        """out (varying rows, n) = the x-dependent Jacobian rows at x times M (see
+        :meth:`gather`), block by block: a detection's rows are constant, a range's one
+        row is (1 x 3) M_t, a share's three are dr/dphi_i M_phi_i + dr/dt_j (M_t_j - M_t_i)
+        (dr/dt_i = -dr/dt_j)."""
+        _, rg, sh, pe = self._evals(x)
+        g = self.g
+        m3, k, s3 = 3 * g.obs_idx.size, g.range_idx.size, 3 * g.share_src.size
+        n = out.shape[1]
+        out[:m3] = G.obs
+        out[m3 : m3 + k] = (rg.jac_t[:, None, :] @ G.rng)[:, 0]
+        out[m3 + k : m3 + k + s3] = (sh.jac_phi_i @ G.phi + sh.jac_t_j @ G.dt).reshape(-1, n)
+        if g.pair_src.size:
+            out[m3 + k + s3 :] = (pe.jac_a[:, None, :] @ G.pa + pe.jac_b[:, None, :] @ G.pb)[:, 0]
 
     def _ego_jac(self) -> np.ndarray:
         """(P, 6, 6) d(prior position T_prior(e)) / de, minus-signed as used in d."""
@@ -202,17 +265,17 @@ class _Problem:
         """The measurement factors (the prior is handled apart: it may be a full one)."""
         g = self.g
         phi, t = self._unpack(x)
-        t_dst = np.zeros((g.share_src.size, 3))
-        t_dst[self.has_dst] = t[g.share_dst[self.has_dst]]
+        t0 = np.concatenate([t, np.zeros((1, 3))])  # row -1: the reference drone, at 0
         src = g.share_src
-        t_b = np.zeros((g.pair_src.size, 3))
-        t_b[self.pr_has_b] = t[g.pair_dst[self.pr_has_b]]
-        R, Jr = g.prior_R @ so3_exp(phi), right_jacobian(phi)  # once per variable
+        dR, Jr = so3_exp_and_right_jacobian(phi)  # once per variable, not per share
+        R = g.prior_R @ dR
         return (
             detection_factor(t[g.obs_idx], g.obs_t, self.sig_o),
             range_factor(t[g.range_idx], g.range_m, self.sig_d),
-            share_factor_at(R[src], Jr[src], t[src], t_dst, g.share_t, self.sig_s),
-            pair_range_factor(t[g.pair_src], t_b, g.pair_m, self.sig_pr),
+            share_factor_at(R[src], Jr[src], t[src], t0[g.share_dst], g.share_t, self.sig_s),
+            self._no_pairs
+            if self._no_pairs is not None
+            else pair_range_factor(t[g.pair_src], t0[g.pair_dst], g.pair_m, self.sig_pr),
         )
 
     def _evals(self, x: np.ndarray) -> _Evals:
@@ -294,7 +357,11 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
     robust = np.isfinite(config.huber_delta) and config.huber_delta > 0
     if robust and config.method not in ROBUST_METHODS:
         raise ValueError(f"method {config.method!r} cannot use a robust loss; use trf or dogbox")
-    huber = masked_huber(prob.robust_mask, config.huber_delta) if robust else None
+    huber = (
+        masked_huber(prob.robust_mask, config.huber_delta, config.huber_curvature)
+        if robust
+        else None
+    )
     if config.solver == "exact":
         res = least_squares(
             prob.residual,
@@ -307,7 +374,10 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
             xtol=config.tol,
             gtol=config.tol,
         )
-        x, cov = res.x, _covariance_blocks(res.jac, p)
+        J = res.jac
+        if config.huber_curvature:  # the posterior takes the IRLS rows (see below)
+            J = _irls_rows(res.fun, huber, prob.jacobian(res.x))
+        x, cov = res.x, _covariance_blocks(J, p)
     else:
         x, cov, res = _solve_whitened(prob, x0, huber, config)
     phi, t = prob._unpack(x)
@@ -330,28 +400,39 @@ def _solve_whitened(
     huber: Callable[[np.ndarray], np.ndarray] | None,
     config: PgoConfig,
 ) -> tuple[np.ndarray, np.ndarray, OptimizeResult]:
-    """least_squares in y with x = x0 + M y (see the module docstring).
+    """least_squares in y with x = x0 + M y (see the module docstring), started from the
+    robust Gauss-Newton step at x0 where that lowers the cost.
 
     Returns x (n_x,), the posterior blocks (P, 6, 6) and scipy's result (cost, nfev in y).
     """
     r0 = prob.residual(x0)
     J0 = prob.jacobian(x0)
-    # every factor at full weight: at the solution most robust residuals are inliers
-    M = _whitening(J0.T @ J0)  # (n_x, n_x) upper triangular, M^T H0 M = I
+    cost0, w = _robust(r0, huber)
+    Jw = w[:, None] * J0  # the IRLS rows: scaled by sqrt(rho'(r^2)), as scipy scales them
+    L = _cholesky_ridge(Jw.T @ Jw)  # the robust Gauss-Newton information at x0, L L^T
+    M = _inverse_transpose(L)  # (n_x, n_x) upper triangular, M^T (Jw^T Jw) M = I
     v = prob.varying
-    JM_fixed = np.zeros((prob.n_res, prob.n_x))  # prior and ego rows: constant in x, so in y
-    JM_fixed[: v.start] = J0[: v.start] @ M
-    JM_fixed[v.stop :] = J0[v.stop :] @ M
+    # the prior and ego rows are constant in x, so in y
+    JM_head, JM_tail = J0[: v.start] @ M, J0[v.stop :] @ M
 
     def fun(y: np.ndarray) -> np.ndarray:
         return prob.residual(x0 + M @ y)
 
+    G = prob.gather(M)
+
     def jac(y: np.ndarray) -> np.ndarray:
-        out = JM_fixed.copy()  # a new array: scipy rescales the returned Jacobian in place
-        out[v] = prob.varying_sparse(x0 + M @ y) @ M  # sparse rows (at most 9 entries each)
+        out = np.empty((prob.n_res, prob.n_x))  # new: scipy rescales the Jacobian in place
+        out[: v.start], out[v.stop :] = JM_head, JM_tail
+        prob.varying_times(x0 + M @ y, G, out[v])
         return out
 
-    cost0 = 0.5 * float(np.sum(huber(r0 * r0)[0] if huber is not None else r0 * r0))
+    # warm start: the robust Gauss-Newton step from x0 costs one matrix-vector product
+    # here (whitened, the information is the identity), and a whole iteration in scipy
+    y_start, cost_start = np.zeros(prob.n_x), cost0
+    y1 = -(M.T @ (Jw.T @ (w * r0)))
+    cost1, _ = _robust(fun(y1), huber)
+    if cost1 < cost0:
+        y_start, cost_start = y1, cost1
     kwargs: dict[str, Any] = {}
     if config.method in ROBUST_METHODS:  # "lm" has no trust-region solver to choose
         # whitened, the step's least-squares problem is well conditioned: LSMR to 1e-4
@@ -359,15 +440,16 @@ def _solve_whitened(
         options: dict[str, Any] = {"atol": 1e-4, "btol": 1e-4}
         if config.method == "trf":
             options["regularize"] = False
-        kwargs = {"tr_solver": "lsmr", "tr_options": options}
+        kwargs = {"tr_options": options, "tr_solver": "lsmr"}
     res = least_squares(
         fun,
-        np.zeros(prob.n_x),
+        y_start,
         jac=jac,
         method=config.method,
         loss=huber or "linear",
-        # initial trust radius in y: twice the length of a step removing the whole cost
-        x_scale=max(1.0, 2.0 * np.sqrt(2.0 * cost0)),
+        # scaled units; the initial radius is |y_start| in y, or x_scale from y = 0 (twice
+        # the length of a step removing the whole cost)
+        x_scale=max(1.0, 2.0 * np.sqrt(2.0 * cost_start)),
         max_nfev=config.max_nfev,
         ftol=config.tol,
         xtol=config.tol,
@@ -375,20 +457,55 @@ def _solve_whitened(
         **kwargs,
     )
     x = x0 + M @ res.x
-    return x, _covariance_blocks(np.asarray(res.jac), prob.g.n_vars, M), res
+    # scipy's res.jac has the rows scaled for its step model; the posterior takes the IRLS
+    # weights (the same rows when the curvature is 0)
+    J = res.jac if not config.huber_curvature else _irls_rows(res.fun, huber, jac(res.x))
+    return x, _covariance_blocks(np.asarray(J), prob.g.n_vars, M), res
 
 
-def _whitening(H: np.ndarray) -> np.ndarray:
-    """M = L^-T for H = L L^T (n, n), so M^T H M = I; a tiny ridge if H is singular."""
+def _irls_rows(
+    r: np.ndarray, huber: Callable[[np.ndarray], np.ndarray] | None, J: np.ndarray
+) -> np.ndarray:
+    """J (m, n) with each row scaled by its IRLS weight sqrt(rho'(r^2)) at residuals r (m,)."""
+    _, w = _robust(r, huber)
+    out: np.ndarray = w[:, None] * J
+    return out
+
+
+def _robust(
+    r: np.ndarray, huber: Callable[[np.ndarray], np.ndarray] | None
+) -> tuple[float, np.ndarray]:
+    """The cost 0.5 sum rho(r^2) of residuals r (m,) and the IRLS row weights
+    sqrt(rho'(r^2)) (m,); without a loss, 0.5 |r|^2 and ones."""
+    if huber is None:
+        return 0.5 * float(r @ r), np.ones(r.size)
+    rho = huber(r * r)
+    return 0.5 * float(np.sum(rho[0])), np.sqrt(rho[1])
+
+
+def _cholesky_ridge(H: np.ndarray) -> np.ndarray:
+    """Lower L with L L^T = H (n, n), plus a tiny ridge if H is singular; the identity if
+    even that fails."""
     n = H.shape[0]
     ridge = 0.0
     for _ in range(8):
         try:
-            L = cholesky(H + ridge * np.eye(n), lower=True)
-            break
+            out: np.ndarray = cholesky(H + ridge * np.eye(n), lower=True)
+            return out
         except LinAlgError:
             ridge = max(1e-9 * float(np.trace(H)) / n, 10.0 * ridge)
-    else:
-        return np.eye(n)
-    out: np.ndarray = solve_triangular(L, np.eye(n), lower=True).T
+    return np.eye(n)
+
+
+def _inverse_transpose(L: np.ndarray) -> np.ndarray:
+    """L^-T of a lower-triangular L (n, n)."""
+    inv, info = lapack.dtrtri(L, lower=1)
+    if info != 0:
+        raise LinAlgError(f"dtrtri failed with info {info}")
+    out: np.ndarray = inv.T
     return out
+
+
+def _whitening(H: np.ndarray) -> np.ndarray:
+    """M = L^-T for H = L L^T (n, n), so M^T H M = I; a tiny ridge if H is singular."""
+    return _inverse_transpose(_cholesky_ridge(H))

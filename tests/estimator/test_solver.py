@@ -223,6 +223,31 @@ def test_masked_huber_values_and_derivatives() -> None:
     np.testing.assert_allclose(rho[1], (loss(z + h)[0] - loss(z - h)[0]) / (2 * h), rtol=1e-6)
     # second derivative deliberately reported as 0 (IRLS weighting, see masked_huber)
     np.testing.assert_array_equal(rho[2], 0.0)
+    # with a curvature, that fraction of Huber's exact second derivative beyond delta
+    part = masked_huber(mask, delta, curvature=0.9)(z)
+    np.testing.assert_array_equal(part[:2], rho[:2])
+    d2 = (loss(z + h)[1] - loss(z - h)[1]) / (2 * h)
+    np.testing.assert_allclose(part[2], 0.9 * d2, rtol=1e-5, atol=1e-12)
+    assert np.all(part[2][~(mask & (r > delta))] == 0.0)
+    with pytest.raises(ValueError, match="curvature"):
+        masked_huber(mask, delta, curvature=1.0)
+
+
+@pytest.mark.parametrize("solver", ["preconditioned", "exact"])
+def test_huber_curvature_changes_the_path_not_the_minimum_or_the_covariance(
+    solver: str,
+) -> None:
+    g = _rich_graph()  # has an outlier, so some residuals are beyond delta
+    tight = {"solver": solver, "tol": 1e-12, "max_nfev": 300}
+    irls = solve(g, PgoConfig(huber_curvature=0.0, **tight))
+    newton = solve(g, PgoConfig(huber_curvature=0.9, **tight))
+    np.testing.assert_allclose(newton.t, irls.t, atol=2e-5)
+    assert newton.cost == pytest.approx(irls.cost, rel=1e-9)
+    assert newton.cov is not None and irls.cov is not None
+    # the posterior takes the IRLS weights whatever the step model
+    np.testing.assert_allclose(newton.cov, irls.cov, rtol=1e-4, atol=1e-9)
+    with pytest.raises(ValueError, match="huber_curvature"):
+        PgoConfig(huber_curvature=-0.1)
 
 
 def _graph_kwargs(p: int = 3) -> dict[str, np.ndarray]:
@@ -316,8 +341,8 @@ def test_preconditioned_and_exact_solvers_reach_the_same_minimum(huber: float) -
     assert pre.cost == pytest.approx(exact.cost, rel=1e-9)
     assert pre.cov is not None and exact.cov is not None
     np.testing.assert_allclose(pre.cov, exact.cov, rtol=1e-4, atol=1e-9)
-    # and the default tolerance lands near that minimum with fewer evaluations
-    fast = solve(g, PgoConfig(huber_delta=huber, tol=1e-4))
+    # and the scenario's default tolerance lands near that minimum with fewer evaluations
+    fast = solve(g, PgoConfig(huber_delta=huber, tol=1e-3))
     np.testing.assert_allclose(fast.t, exact.t, atol=5e-3)
     assert fast.nfev <= pre.nfev
 
@@ -340,12 +365,16 @@ def test_unknown_solver_is_rejected() -> None:
         PgoConfig(solver="cholesky")
 
 
-def test_sparse_varying_rows_equal_the_dense_jacobian() -> None:
+def test_whitened_varying_rows_equal_the_dense_jacobian_times_m() -> None:
     g = _rich_graph()
     prob = _Problem(g)
-    x = np.random.default_rng(2).normal(scale=0.3, size=prob.n_x)
+    rng = np.random.default_rng(2)
+    x = rng.normal(scale=0.3, size=prob.n_x)
+    M = np.triu(rng.normal(size=(prob.n_x, prob.n_x)))
     dense = prob.jacobian(x)
-    np.testing.assert_array_equal(prob.varying_sparse(x).toarray(), dense[prob.varying])
+    out = np.empty((prob.varying.stop - prob.varying.start, prob.n_x))
+    prob.varying_times(x, prob.gather(M), out)
+    np.testing.assert_allclose(out, dense[prob.varying] @ M, rtol=0, atol=1e-12)
     rows = np.arange(prob.n_res)[prob.varying]
     fixed = np.delete(dense, rows, axis=0)
     np.testing.assert_array_equal(fixed, np.delete(prob.J_prior, rows, axis=0))

@@ -1,0 +1,44 @@
+"""Process-wide tuning of glibc's malloc for numpy's mid-size temporaries.
+
+An agent's frame allocates many short-lived arrays of 100 kB to 2 MB (the PGO's
+Jacobians: 443 x 96 float64 is 340 kB at 16 drones). Above glibc's mmap threshold
+(128 kB until it adapts) each one is a fresh mmap, and every page of it faults on first
+touch, then goes back to the kernel on free. Raising the mmap and trim thresholds keeps
+them in the heap, where freed blocks are reused without faults. Measured
+(docs/performance.md): the 16-drone PGO solve 5.9 -> 4.6 ms standalone, one agent's
+16-drone frame 10.7 -> 9.9 ms median, side by side.
+
+Only glibc has ``mallopt``; elsewhere (macOS, musl) :func:`tune_allocator` does nothing.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+
+M_TRIM_THRESHOLD = -1  # glibc's malloc.h
+M_MMAP_THRESHOLD = -3
+MMAP_THRESHOLD_BYTES = 16 << 20  # arrays up to 16 MiB come from the heap
+TRIM_THRESHOLD_BYTES = 64 << 20  # keep up to 64 MiB of freed heap for reuse
+_ENV = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_")  # glibc's own knobs
+
+
+def tune_allocator(
+    mmap_threshold: int = MMAP_THRESHOLD_BYTES, trim_threshold: int = TRIM_THRESHOLD_BYTES
+) -> bool:
+    """Set glibc's mmap and trim thresholds [bytes] for this process; True if both took.
+
+    Does nothing (False) off Linux, without glibc, or when the user set glibc's own
+    environment variables (they win).
+    """
+    if not sys.platform.startswith("linux") or any(v in os.environ for v in _ENV):
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    ok_mmap = mallopt(M_MMAP_THRESHOLD, int(mmap_threshold)) == 1
+    ok_trim = mallopt(M_TRIM_THRESHOLD, int(trim_threshold)) == 1
+    return ok_mmap and ok_trim
