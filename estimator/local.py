@@ -177,6 +177,8 @@ class LocalEstimator:
         self.others = np.array([j for j in range(n) if j != i], dtype=np.int64)
         self.reset(T_i_j, var_t, var_r)
         self._index = {int(j): k for k, j in enumerate(self.others)}
+        self._slot = np.full(n, -1, dtype=np.int64)  # drone id -> variable index, -1 = self
+        self._slot[self.others] = np.arange(self.others.size)
         self._front: FrontEnd | None = None
 
     def reset(self, T_i_j: np.ndarray, var_t: np.ndarray, var_r: np.ndarray) -> None:
@@ -322,7 +324,7 @@ class LocalEstimator:
                 continue
             ok = np.isfinite(d) & (d > 0) & (ids != sh.src) & (ids >= 0) & (ids < cfg.n_drones)
             src_l.append(np.full(int(ok.sum()), s))
-            dst_l.append(np.array([self._index.get(int(j), -1) for j in ids[ok]], dtype=np.int64))
+            dst_l.append(self._slot[ids[ok]])
             d_l.append(d[ok])
         if not src_l or sum(a.size for a in src_l) == 0:
             return None
@@ -344,7 +346,7 @@ class LocalEstimator:
             if not ok.any():
                 continue
             src_l.append(np.full(int(ok.sum()), s))
-            dst_l.append(np.array([self._index.get(int(j), -1) for j in ids[ok]]))
+            dst_l.append(self._slot[ids[ok]])
             t_l.append(np.asarray(sh.t, dtype=float).reshape(-1, 3)[ok])
             var_l.append(np.asarray(sh.var, dtype=float).reshape(-1)[ok] * cfg.share_inflation)
         if not src_l:

@@ -374,9 +374,7 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
             xtol=config.tol,
             gtol=config.tol,
         )
-        J = res.jac
-        if config.huber_curvature:  # the posterior takes the IRLS rows (see below)
-            J = _irls_rows(res.fun, huber, prob.jacobian(res.x))
+        J = _irls_rows(np.asarray(res.jac), res.fun, prob.robust_mask, config)
         x, cov = res.x, _covariance_blocks(J, p)
     else:
         x, cov, res = _solve_whitened(prob, x0, huber, config)
@@ -457,19 +455,22 @@ def _solve_whitened(
         **kwargs,
     )
     x = x0 + M @ res.x
-    # scipy's res.jac has the rows scaled for its step model; the posterior takes the IRLS
-    # weights (the same rows when the curvature is 0)
-    J = res.jac if not config.huber_curvature else _irls_rows(res.fun, huber, jac(res.x))
-    return x, _covariance_blocks(np.asarray(J), prob.g.n_vars, M), res
+    J = _irls_rows(np.asarray(res.jac), res.fun, prob.robust_mask, config)
+    return x, _covariance_blocks(J, prob.g.n_vars, M), res
 
 
-def _irls_rows(
-    r: np.ndarray, huber: Callable[[np.ndarray], np.ndarray] | None, J: np.ndarray
-) -> np.ndarray:
-    """J (m, n) with each row scaled by its IRLS weight sqrt(rho'(r^2)) at residuals r (m,)."""
-    _, w = _robust(r, huber)
-    out: np.ndarray = w[:, None] * J
-    return out
+def _irls_rows(J: np.ndarray, r: np.ndarray, mask: np.ndarray, config: PgoConfig) -> np.ndarray:
+    """The Jacobian (m, n) with IRLS rows, sqrt(rho'(r^2)) J, from scipy's final ``res.jac``.
+
+    scipy scales each row by sqrt(rho' + 2 rho'' z) (:func:`masked_huber`), which is
+    sqrt((1 - curvature) rho') beyond delta and 1 within: so the rows beyond delta (at the
+    final residuals r (m,), robust ones per mask (m,)) are divided by sqrt(1 - curvature).
+    J is scaled in place; with curvature 0 it is returned as it is.
+    """
+    c, d = config.huber_curvature, config.huber_delta
+    if c and np.isfinite(d) and d > 0:
+        J[mask & (r * r > d * d)] /= np.sqrt(1.0 - c)
+    return J
 
 
 def _robust(
