@@ -7,9 +7,10 @@ Each start is a fresh interpreter that does what `python -m agents` does before 
 frame: import the agent, load a scenario (forest-16 with the matcher; for `learned` the
 weights), open a Zenoh peer session on a free loopback port, build the agent, load the
 PGO solver (scipy.optimize) and declare the agent's subscribers and liveliness token
-(`agents.agent.join`, what `run_agent` does; from then on the world may start). It then
-prints a line; the parent times the interval from its spawn to that line (ready). The
-child also reports its peak RSS when ready, and once one 16-drone PGO solve has run.
+(`agents.agent.join`, what `run_agent` does after tuning malloc; from then on the world
+may start). It then prints a line; the parent times the interval from its spawn to that
+line (ready). The child also reports its peak RSS when ready, and once one 16-drone PGO
+solve has run.
 Printed: medians over the starts [s, MiB].
 """
 
@@ -33,6 +34,7 @@ import os, sys, time, json
 for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(v, "1")
 from agents.agent import join
+from swarm_runtime.allocator import tune_allocator
 from swarm_runtime.scenario import load_scenario
 from swarm_runtime.transport import Bus, SessionConfig, open_session
 
@@ -42,6 +44,7 @@ def hwm():
             return int(line.split()[1]) / 1024.0
 
 sc = load_scenario(sys.argv[1], ["matcher=" + sys.argv[2]])
+tune_allocator()  # as run_agent does
 with open_session(SessionConfig(mode="peer", listen=("tcp/127.0.0.1:" + sys.argv[3],))) as zs:
     bus = Bus(zs)
     agent = join(sc, 0, bus, "startup")
