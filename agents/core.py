@@ -35,7 +35,7 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
             trans_sigma_m=s.sensors.pvo.trans_noise_m,
             rot_sigma_rad=float(np.deg2rad(s.sensors.pvo.rot_noise_deg)),
         ),
-        uwb_sigma_m=s.sensors.uwb.noise_m,
+        uwb_sigma_m=s.sensors.uwb.noise_m if s.pgo.range_sigma_m is None else s.pgo.range_sigma_m,
         use_observations=s.matcher != "none",
         pgo_enabled=s.pgo.enabled if pgo is None else pgo,
         use_ranges=s.pgo.use_ranges,
@@ -44,6 +44,7 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
         prior_inflation=s.pgo.prior_inflation,
         observation_var_scale=observation_var_scale(s),
         ego=s.pgo.ego,
+        joint_prior=s.pgo.joint_prior,
         share_inflation=s.pgo.share_inflation,
         pgo=PgoConfig(
             huber_delta=s.pgo.huber_delta,

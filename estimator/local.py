@@ -30,8 +30,12 @@ from estimator.matching.base import Matcher, MatchInput, MatchResult
 from estimator.pgo.graph import PgoConfig, PoseGraph, SolveResult
 from estimator.propagation import (
     ProcessNoise,
+    block_diagonal,
     bound_covariance,
+    bound_joint_covariance,
+    diagonal_blocks,
     propagate_covariance,
+    propagate_joint_covariance,
     propagate_priors,
     sqrt_information,
 )
@@ -51,19 +55,23 @@ class EstimatorConfig:
     """Settings of one agent's estimator (built from the scenario at the edge).
 
     use_observations: False for matcher ``none`` (no detections, ranges or shares).
-    uwb_sigma_m: UWB range std [m]. share_inflation: variance factor on shared
+    uwb_sigma_m: UWB range std the PGO assumes [m] (calibrated 0.15: NLOS-biased ranges,
+    see the scenario's ``pgo.range_sigma_m``). share_inflation: variance factor on shared
     observations [-]. prior_inflation: variance factor on the propagated priors in the PGO.
     observation_var_scale: factor on the matcher's variances (own and shared) in the PGO.
     use_pair_ranges: the neighbours' own UWB ranges (shared with their front ends) as
     rotation-free pair-range factors (needs use_shares and use_ranges).
     ego: estimate the observer's own odometry error of the frame as one variable shared by
     all priors (see :class:`estimator.pgo.PoseGraph` ``ego_sigma``).
+    joint_prior: keep the neighbours' joint (6P, 6P) covariance from frame to frame (the
+    PGO's posterior correlates them, through the shares and the ego variable) and use it
+    as one joint prior; False keeps only each neighbour's 6 x 6 block.
     """
 
     n_drones: int
     self_id: int
     noise: ProcessNoise = field(default_factory=ProcessNoise)
-    uwb_sigma_m: float = 0.05
+    uwb_sigma_m: float = 0.15
     use_observations: bool = True
     pgo_enabled: bool = True
     use_ranges: bool = True
@@ -73,6 +81,7 @@ class EstimatorConfig:
     prior_inflation: float = 1.0
     observation_var_scale: float = 1.0
     ego: bool = True
+    joint_prior: bool = True
     pgo: PgoConfig = field(default_factory=PgoConfig)
 
 
@@ -115,7 +124,8 @@ class FrontEnd:
     """Propagated priors and matcher output over the P = N - 1 neighbours.
 
     ids: (P,). T_prior: (P, 4, 4). cov: (P, 6, 6) prior covariance over [phi (rad), t (m)].
-    ranges_m: (P,) [m]. match: MatchResult.
+    ranges_m: (P,) [m]. match: MatchResult. cov_joint: (6P, 6P) the joint prior covariance
+    (its diagonal blocks are cov), with ``joint_prior``.
     """
 
     ids: np.ndarray
@@ -123,6 +133,7 @@ class FrontEnd:
     cov: np.ndarray
     ranges_m: np.ndarray
     match: MatchResult
+    cov_joint: np.ndarray | None = None
 
     @property
     def var_t(self) -> np.ndarray:
@@ -190,6 +201,7 @@ class LocalEstimator:
         self.cov = np.zeros((n - 1, 6, 6))
         self.cov[:, [0, 1, 2], [0, 1, 2]] = vr[:, None]
         self.cov[:, [3, 4, 5], [3, 4, 5]] = vt[:, None]
+        self.cov_joint = block_diagonal(self.cov) if self.config.joint_prior else None
         self._front = None
 
     @property
@@ -231,17 +243,26 @@ class LocalEstimator:
         stale = ~np.asarray(inp.fresh, dtype=bool)[o]
         dT_j = np.asarray(inp.dT_others, dtype=float)[o]
         T = propagate_priors(self.T, inp.dT_self, dT_j)
-        cov = propagate_covariance(
-            self.cov, self.T, T, inp.dT_self, dT_j, cfg.noise, stale, not self._ego_on
-        )
-        cov = bound_covariance(cov, _LO, _HI)
+        joint = None
+        if self.cov_joint is not None:
+            joint = propagate_joint_covariance(
+                self.cov_joint, self.T, T, inp.dT_self, dT_j, cfg.noise, stale, not self._ego_on
+            )
+            joint = bound_joint_covariance(joint, _LO, _HI)
+            cov = diagonal_blocks(joint)
+
+        else:
+            cov = propagate_covariance(
+                self.cov, self.T, T, inp.dT_self, dT_j, cfg.noise, stale, not self._ego_on
+            )
+            cov = bound_covariance(cov, _LO, _HI)
         ranges = np.asarray(inp.ranges_m, dtype=float)[o]
         if cfg.use_observations:
             var_t = np.trace(cov[:, 3:, 3:], axis1=1, axis2=2) / 3.0
             match = self.matcher.match(MatchInput(T[:, :3, 3], o, ranges, inp.bearings, var_t))
         else:
             match = _no_match(T)
-        self._front = FrontEnd(o.copy(), T, cov, ranges, match)
+        self._front = FrontEnd(o.copy(), T, cov, ranges, match, joint)
         return self._front
 
     def update(self, shares: tuple[Share, ...] = ()) -> FrameEstimate:
@@ -251,6 +272,7 @@ class LocalEstimator:
             raise RuntimeError("update() called before predict()")
         self._front = None
         T, cov = fe.T_prior.copy(), fe.cov.copy()
+        joint = fe.cov_joint
         if cfg.use_observations and cfg.pgo_enabled:
             graph = self._graph(
                 fe,
@@ -260,15 +282,20 @@ class LocalEstimator:
             sol = solve(graph, cfg.pgo)
             T = make_pose(sol.R, sol.t)
             assert sol.cov is not None
-            cov = sol.cov
+            cov, joint = sol.cov, sol.cov_joint
         elif cfg.use_observations:
             m = fe.match.matched
             T[m, :3, 3] = fe.match.position[m]
             cov[m, 3:, :] = 0.0
             cov[m, :, 3:] = 0.0
             cov[m, 3:, 3:] = fe.match.variance[m, None, None] * np.eye(3)
+            joint = None if joint is None else block_diagonal(cov)  # matches replace priors
         self.T = T
-        self.cov = bound_covariance(0.5 * (cov + np.swapaxes(cov, 1, 2)), _LO, _HI)
+        if joint is not None:
+            self.cov_joint = bound_joint_covariance(0.5 * (joint + joint.T), _LO, _HI)
+            self.cov = diagonal_blocks(self.cov_joint)
+        else:
+            self.cov = bound_covariance(0.5 * (cov + np.swapaxes(cov, 1, 2)), _LO, _HI)
         return self.estimate(fe.match)
 
     def step(self, inp: FrameInput, shares: tuple[Share, ...] = ()) -> FrameEstimate:
@@ -300,7 +327,12 @@ class LocalEstimator:
             share_dst=shares[1],
             share_t=shares[2],
             share_var=np.maximum(shares[3] * cfg.observation_var_scale, MIN_VAR_M2),
-            prior_sqrt_info=sqrt_information(_inflate(fe.cov, cfg.prior_inflation)),
+            prior_sqrt_info=sqrt_information(_inflate(fe.cov, cfg.prior_inflation))
+            if fe.cov_joint is None
+            else None,
+            prior_cov_joint=None
+            if fe.cov_joint is None
+            else _inflate_joint(fe.cov_joint, cfg.prior_inflation),
             ego_sigma=np.array([cfg.noise.rot_sigma_rad] * 3 + [cfg.noise.trans_sigma_m] * 3)
             if self._ego_on
             else None,
@@ -374,6 +406,13 @@ def solve(graph: PoseGraph, config: PgoConfig) -> SolveResult:
 def _inflate(cov: np.ndarray, factor: float) -> np.ndarray:
     """Scale the position block (and its correlations) of (P, 6, 6) covariances."""
     s = np.array([1.0, 1.0, 1.0] + [np.sqrt(factor)] * 3)
+    out: np.ndarray = cov * s[:, None] * s[None, :]
+    return out
+
+
+def _inflate_joint(cov: np.ndarray, factor: float) -> np.ndarray:
+    """:func:`_inflate` of a joint (6P, 6P) covariance."""
+    s = np.tile([1.0, 1.0, 1.0] + [np.sqrt(factor)] * 3, cov.shape[0] // 6)
     out: np.ndarray = cov * s[:, None] * s[None, :]
     return out
 

@@ -36,6 +36,21 @@ def propagate_priors(T_i_j: np.ndarray, dT_i: np.ndarray, dT_j: np.ndarray) -> n
     return propagate_relative(T_i_j, dT_i, dT_j)
 
 
+def _transition(
+    T_prev: np.ndarray, T_new: np.ndarray, dT_i: np.ndarray, dT_j: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """F (P, 6, 6), each neighbour's error transition, and G (P, 6, 3), how the observer's
+    rotation noise enters each neighbour's error (see :func:`propagate_covariance`)."""
+    p = T_prev.shape[0]
+    Ri_t = dT_i[:3, :3].T
+    F = np.zeros((p, 6, 6))
+    F[:, :3, :3] = np.swapaxes(dT_j[:, :3, :3], 1, 2)
+    F[:, 3:, 3:] = Ri_t
+    F[:, 3:, :3] = -Ri_t @ T_prev[:, :3, :3] @ skew(dT_j[:, :3, 3])
+    G = np.concatenate([-np.swapaxes(T_new[:, :3, :3], 1, 2), skew(T_new[:, :3, 3])], axis=1)
+    return F, G
+
+
 def propagate_covariance(
     cov: np.ndarray,
     T_prev: np.ndarray,
@@ -60,12 +75,7 @@ def propagate_covariance(
     variable) instead of being added to every neighbour independently. Returns (P, 6, 6).
     """
     p = cov.shape[0]
-    Ri_t = dT_i[:3, :3].T
-    F = np.zeros((p, 6, 6))
-    F[:, :3, :3] = np.swapaxes(dT_j[:, :3, :3], 1, 2)
-    F[:, 3:, 3:] = Ri_t
-    F[:, 3:, :3] = -Ri_t @ T_prev[:, :3, :3] @ skew(dT_j[:, :3, 3])
-    G = np.concatenate([-np.swapaxes(T_new[:, :3, :3], 1, 2), skew(T_new[:, :3, 3])], axis=1)
+    F, G = _transition(T_prev, T_new, dT_i, dT_j)
     sr2, st2 = noise.rot_sigma_rad**2, noise.trans_sigma_m**2
     Q = sr2 * (G @ np.swapaxes(G, 1, 2)) if include_observer else np.zeros((p, 6, 6))
     Q[:, :3, :3] += sr2 * np.eye(3)
@@ -73,6 +83,73 @@ def propagate_covariance(
     Q *= np.where(stale, noise.stale_factor, 1.0)[:, None, None]
     out: np.ndarray = F @ cov @ np.swapaxes(F, 1, 2) + Q
     return 0.5 * (out + np.swapaxes(out, 1, 2))
+
+
+def propagate_joint_covariance(
+    cov: np.ndarray,
+    T_prev: np.ndarray,
+    T_new: np.ndarray,
+    dT_i: np.ndarray,
+    dT_j: np.ndarray,
+    noise: ProcessNoise,
+    stale: np.ndarray,
+    include_observer: bool = True,
+) -> np.ndarray:
+    """:func:`propagate_covariance` of the joint (6P, 6P) covariance of all P neighbours.
+
+    The neighbours' errors stay correlated after an optimization (through the shared
+    factors and the ego variable); each block propagates as C'_ab = F_a C_ab F_b^T. The
+    neighbours' own noises are independent (block-diagonal, times ``stale_factor`` for a
+    stale one). The observer's own noise, with include_observer, is common to every
+    neighbour: rotation through G_a, translation -I on each position, so it adds to the
+    off-diagonal blocks too. Arguments as :func:`propagate_covariance`; cov: (6P, 6P).
+    Returns (6P, 6P).
+    """
+    p = T_prev.shape[0]
+    F, G = _transition(T_prev, T_new, dT_i, dT_j)
+    blk = 6 * np.arange(p)[:, None] + np.arange(6)
+    sr2, st2 = noise.rot_sigma_rad**2, noise.trans_sigma_m**2
+    own = np.zeros((p, 6, 6))
+    own[:, :3, :3] = sr2 * np.eye(3)
+    own[:, 3:, 3:] = st2 * np.eye(3)
+    own *= np.where(stale, noise.stale_factor, 1.0)[:, None, None]
+    # F C F^T block by block: rows a by F_a, then columns b by F_b (batched 6 x 6 products)
+    left = (F @ cov.reshape(p, 6, 6 * p)).reshape(6 * p, p, 6).transpose(1, 0, 2)
+    out: np.ndarray = (left @ np.swapaxes(F, 1, 2)).transpose(1, 0, 2).reshape(6 * p, 6 * p)
+    out[blk[:, :, None], blk[:, None, :]] += own
+    if include_observer:
+        H = np.zeros((p, 6, 3))
+        H[:, 3:, :] = -np.eye(3)
+        Gs, Hs = G.reshape(6 * p, 3), H.reshape(6 * p, 3)
+        out += sr2 * (Gs @ Gs.T) + st2 * (Hs @ Hs.T)
+    return 0.5 * (out + out.T)
+
+
+def block_diagonal(blocks: np.ndarray) -> np.ndarray:
+    """(P, 6, 6) blocks -> the (6P, 6P) block-diagonal matrix."""
+    p = blocks.shape[0]
+    blk = 6 * np.arange(p)[:, None] + np.arange(6)
+    out = np.zeros((6 * p, 6 * p))
+    out[blk[:, :, None], blk[:, None, :]] = blocks
+    return out
+
+
+def diagonal_blocks(joint: np.ndarray) -> np.ndarray:
+    """(6P, 6P) -> its (P, 6, 6) diagonal blocks (a copy)."""
+    p = joint.shape[0] // 6
+    blk = 6 * np.arange(p)[:, None] + np.arange(6)
+    out: np.ndarray = joint[blk[:, :, None], blk[:, None, :]]
+    return out
+
+
+def bound_joint_covariance(cov: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """:func:`bound_covariance` of a joint (6P, 6P) covariance: rows and columns scaled so
+    each variance lies in [lo, hi] (6,), keeping every correlation."""
+    p = cov.shape[0] // 6
+    d = np.clip(np.diagonal(cov), 1e-300, None)
+    s = np.sqrt(np.clip(d, np.tile(lo, p), np.tile(hi, p)) / d)
+    out: np.ndarray = cov * s[:, None] * s[None, :]
+    return out
 
 
 def sqrt_information(cov: np.ndarray) -> np.ndarray:

@@ -173,6 +173,15 @@ class PgoSettings(_Model):
             "(docs/performance.md)"
         ),
     )
+    range_sigma_m: PositiveFloat | None = Field(
+        default=0.15,
+        description=(
+            "UWB range std the estimator assumes [m]; null: sensors.uwb.noise_m. 0.15 is "
+            "calibrated: against the simulator's truth the range error RMS is 0.17-0.20 m "
+            "in the forest and NLOS scenes (blocked lines are biased) and 0.05 m in LOS; "
+            "0.15 measured best of 0.05-0.3 with the joint prior (docs/results.md)"
+        ),
+    )
     share_inflation: Annotated[float, Field(ge=1.0)] = Field(
         default=1.0,
         description="variance factor on neighbours' shared same-frame observations [-]",
@@ -187,6 +196,13 @@ class PgoSettings(_Model):
             "observations) in the PGO [-]. Default: 0.03 for Simple Match, whose (1 - cos) * "
             "100 variance (about 0.1 m^2 at cos 0.999) is some 30 x the measured error of a "
             "matched range x bearing (about 0.003 m^2 per axis); 1 otherwise"
+        ),
+    )
+    joint_prior: bool = Field(
+        default=True,
+        description=(
+            "keep the neighbours' joint covariance between frames (the PGO correlates "
+            "them) and use it as one joint prior, instead of each neighbour's block alone"
         ),
     )
     ego: bool = Field(

@@ -49,6 +49,11 @@ class PoseGraph:
         the priors move as T_prior(e) = Exp(-e) T_prior (to first order), so a detection of
         one neighbour also corrects the others (their priors share the reference's
         odometry error). Needs prior_sqrt_info.
+    prior_cov_joint: (6P, 6P) optional joint prior covariance of all the variables'
+        [phi (rad), t (m)] errors, which keeps the correlations between neighbours (see
+        :func:`estimator.propagation.propagate_joint_covariance`): the prior residual is
+        W d with d the stacked [phi_j, t_j - t_prior_j] and W^T W its inverse. Replaces
+        prior_sqrt_info's blocks.
     pair_src: (Q,) variable index of a neighbour that measured a UWB range; pair_dst: (Q,)
         the ranged drone's variable index or -1 for the reference; pair_m: (Q,) range [m];
         pair_var: (Q,) its variance [m^2]. Optional (None = none).
@@ -70,6 +75,7 @@ class PoseGraph:
     share_var: np.ndarray
     prior_sqrt_info: np.ndarray | None = None
     ego_sigma: np.ndarray | None = None
+    prior_cov_joint: np.ndarray | None = None
     pair_src: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     pair_dst: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     pair_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -97,6 +103,9 @@ class PoseGraph:
             if self.prior_sqrt_info is None
             else _f(self.prior_sqrt_info, (p, 6, 6)),
             "ego_sigma": None if self.ego_sigma is None else _f(self.ego_sigma, (6,)),
+            "prior_cov_joint": None
+            if self.prior_cov_joint is None
+            else _f(self.prior_cov_joint, (6 * p, 6 * p)),
         }
         q = _i(self.pair_src).size
         fields["pair_src"] = _i(self.pair_src)
@@ -115,8 +124,9 @@ class PoseGraph:
         pidx = np.concatenate([self.pair_src, self.pair_dst[self.pair_dst >= 0]])
         if pidx.size and (pidx.min() < 0 or pidx.max() >= p or self.pair_dst.size != q):
             raise ValueError(f"pair range variable index out of range [0, {p})")
-        if self.ego_sigma is not None and self.prior_sqrt_info is None:
-            raise ValueError("ego_sigma needs prior_sqrt_info")
+        no_prior = self.prior_sqrt_info is None and self.prior_cov_joint is None
+        if self.ego_sigma is not None and no_prior:
+            raise ValueError("ego_sigma needs prior_sqrt_info or prior_cov_joint")
 
     @property
     def n_vars(self) -> int:
@@ -184,3 +194,4 @@ class SolveResult:
     nfev: int
     success: bool
     cov: np.ndarray | None = None  # (P, 6, 6) posterior blocks over [phi (rad), t (m)]
+    cov_joint: np.ndarray | None = None  # (6P, 6P) the joint posterior, blocks as cov

@@ -77,7 +77,7 @@ def masked_huber(
     - in between, a Newton model of Huber's cost with part of the IRLS curvature kept
       (measured on the 16-drone graphs, docs/performance.md).
 
-    The posterior covariance always uses the IRLS weights (see :func:`_covariance_blocks`),
+    The posterior covariance always uses the IRLS weights (see :func:`_irls_rows`),
     whatever the curvature, so it has no jump at delta.
     """
     if not 0.0 <= curvature < 1.0:
@@ -151,6 +151,9 @@ class _Problem:
         z = np.zeros((0, 3))
         self._no_pairs = PairRangeEval(np.zeros(0), z, z) if q == 0 else None
         self.ego_A = self._ego_jac() if self.ego else np.zeros((p, 6, 6))
+        # the joint prior's W = L^-1 for C = L L^T, so W^T W = inv(C)
+        C = g.prior_cov_joint
+        self.W_joint = None if C is None else _inverse_transpose(_cholesky_ridge(C)).T
         self.J_prior = self._prior_jacobian()
         # rows whose Jacobian depends on x: the measurement factors (priors and ego are fixed);
         # the robust loss applies to exactly these
@@ -238,7 +241,15 @@ class _Problem:
         """The (n_res, n_x) Jacobian with only the prior and ego rows filled (constant)."""
         g, p = self.g, self.g.n_vars
         J = np.zeros((self.n_res, self.n_x))
-        if g.prior_sqrt_info is not None:
+        if self.W_joint is not None:
+            W = self.W_joint
+            J[: 6 * p, : 6 * p] = W
+            if self.ego:
+                assert g.ego_sigma is not None
+                J[: 6 * p, 6 * p :] = -(W @ self.ego_A.reshape(-1, 6))
+                e = np.arange(6)
+                J[self.n_res - 6 + e, 6 * p + e] = 1.0 / g.ego_sigma
+        elif g.prior_sqrt_info is not None:
             blk = 6 * np.arange(p)[:, None] + np.arange(6)
             J[blk[:, :, None], blk[:, None, :]] = g.prior_sqrt_info
             if self.ego:
@@ -288,18 +299,22 @@ class _Problem:
         return ev
 
     def _full_prior(self, x: np.ndarray) -> np.ndarray:
-        """(P, 6) whitened residual of the full-covariance prior."""
-        W = self.g.prior_sqrt_info
-        assert W is not None
+        """(P, 6) whitened residual of the full-covariance prior (joint or per variable)."""
         phi, t = self._unpack(x)
         d = np.concatenate([phi, t - self.g.prior_t], axis=1)
         if self.ego:
             d = d - (self.ego_A @ x[-6:])
+        Wj = self.W_joint
+        if Wj is not None:
+            joint: np.ndarray = (Wj @ d.ravel()).reshape(-1, 6)
+            return joint
+        W = self.g.prior_sqrt_info
+        assert W is not None
         out: np.ndarray = (W @ d[:, :, None])[:, :, 0]
         return out
 
     def _prior_residual(self, x: np.ndarray) -> np.ndarray:
-        if self.g.prior_sqrt_info is not None:
+        if self.g.prior_sqrt_info is not None or self.W_joint is not None:
             return self._full_prior(x)
         phi, t = self._unpack(x)
         return prior_factor(phi, t, self.g.prior_t, self.sig_r, self.sig_t).residual
@@ -321,26 +336,31 @@ class _Problem:
         return J
 
 
-def _covariance_blocks(J: np.ndarray, p: int, M: np.ndarray | None = None) -> np.ndarray:
-    """The first p 6 x 6 diagonal blocks of inv(J^T J); Cholesky, pseudo-inverse fallback.
+def _posterior(
+    J: np.ndarray, p: int, M: np.ndarray | None = None, joint: bool = False
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The first p 6 x 6 diagonal blocks of inv(J^T J) (p, 6, 6) and, with ``joint``, its
+    whole (6p, 6p) leading part; Cholesky, pseudo-inverse fallback.
 
-    J: (m, n >= 6p) -> (p, 6, 6). With M (n, n), J is the Jacobian in y (x = x0 + M y)
-    and the blocks are those of the covariance of x, M inv(J^T J) M^T.
+    J: (m, n >= 6p). With M (n, n), J is the Jacobian in y (x = x0 + M y) and the result
+    is the covariance of x, M inv(J^T J) M^T.
     """
     H = J.T @ J
     n = H.shape[0]
     Mt = np.eye(n) if M is None else M.T
+    blk = 6 * np.arange(p)[:, None] + np.arange(6)
     try:
         # inv(H) = K^-T K^-1 with H = K K^T, so the covariance of x is G^T G, G = K^-1 M^T
-        G = solve_triangular(cholesky(H, lower=True), Mt, lower=True)
-        Gb = G[:, : 6 * p].reshape(n, p, 6)
+        G = solve_triangular(cholesky(H, lower=True), Mt, lower=True)[:, : 6 * p]
+        if joint:
+            C = G.T @ G
+            return C[blk[:, :, None], blk[:, None, :]], C
+        Gb = G.reshape(n, p, 6)
         out: np.ndarray = np.einsum("kpi,kpj->pij", Gb, Gb)
-        return out
+        return out, None
     except LinAlgError:
-        C = Mt.T @ np.linalg.pinv(H) @ Mt
-        blk = 6 * np.arange(p)[:, None] + np.arange(6)
-        out = C[blk[:, :, None], blk[:, None, :]]
-        return out
+        C = (Mt.T @ np.linalg.pinv(H) @ Mt)[: 6 * p, : 6 * p]
+        return C[blk[:, :, None], blk[:, None, :]], C if joint else None
 
 
 def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
@@ -351,6 +371,7 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
         z, z3 = np.zeros(0), np.zeros((0, 3))
         return SolveResult(np.zeros((0, 3, 3)), z3, z, z, 0.0, 0, True)
     prob = _Problem(graph)
+    joint = graph.prior_cov_joint is not None
     x0 = np.concatenate([np.zeros((p, 3)), graph.prior_t], axis=1).ravel()
     if prob.ego:
         x0 = np.concatenate([x0, np.zeros(6)])
@@ -375,9 +396,9 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
             gtol=config.tol,
         )
         J = _irls_rows(np.asarray(res.jac), res.fun, prob.robust_mask, config)
-        x, cov = res.x, _covariance_blocks(J, p)
+        x, (cov, cov_joint) = res.x, _posterior(J, p, joint=joint)
     else:
-        x, cov, res = _solve_whitened(prob, x0, huber, config)
+        x, (cov, cov_joint), res = _solve_whitened(prob, x0, huber, config)
     phi, t = prob._unpack(x)
     var = np.diagonal(cov, axis1=1, axis2=2)
     return SolveResult(
@@ -389,6 +410,7 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
         nfev=int(res.nfev),
         success=bool(res.success),
         cov=cov,
+        cov_joint=cov_joint,
     )
 
 
@@ -397,11 +419,12 @@ def _solve_whitened(
     x0: np.ndarray,
     huber: Callable[[np.ndarray], np.ndarray] | None,
     config: PgoConfig,
-) -> tuple[np.ndarray, np.ndarray, OptimizeResult]:
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray | None], OptimizeResult]:
     """least_squares in y with x = x0 + M y (see the module docstring), started from the
     robust Gauss-Newton step at x0 where that lowers the cost.
 
-    Returns x (n_x,), the posterior blocks (P, 6, 6) and scipy's result (cost, nfev in y).
+    Returns x (n_x,), the posterior (blocks (P, 6, 6), joint (6P, 6P) or None) and scipy's
+    result (cost, nfev in y).
     """
     r0 = prob.residual(x0)
     J0 = prob.jacobian(x0)
@@ -456,7 +479,8 @@ def _solve_whitened(
     )
     x = x0 + M @ res.x
     J = _irls_rows(np.asarray(res.jac), res.fun, prob.robust_mask, config)
-    return x, _covariance_blocks(J, prob.g.n_vars, M), res
+    joint = prob.W_joint is not None
+    return x, _posterior(J, prob.g.n_vars, M, joint), res
 
 
 def _irls_rows(J: np.ndarray, r: np.ndarray, mask: np.ndarray, config: PgoConfig) -> np.ndarray:

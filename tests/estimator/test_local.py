@@ -57,3 +57,58 @@ def test_pair_ranges_when_enabled(monkeypatch: pytest.MonkeyPatch) -> None:
     # drone 1's ranges to us (-1) and to drone 2 (variable 1), drone 1 being variable 0
     assert sorted(zip(g.pair_src.tolist(), g.pair_dst.tolist(), strict=True)) == [(0, -1), (0, 1)]
     np.testing.assert_allclose(np.sort(g.pair_m), [3.0, 5.0])
+
+
+def _two_neighbours(joint: bool) -> LocalEstimator:
+    n = 3
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[1, :3, 3], T[2, :3, 3] = [3.0, 0.0, 0.0], [0.0, 4.0, 0.0]
+    cfg = EstimatorConfig(n_drones=n, self_id=0, joint_prior=joint, use_ranges=False)
+    return LocalEstimator(cfg, SimpleMatcher(0.99), T, np.full(n, 1.0), np.full(n, 1e-4))
+
+
+def _blind_frame(n: int = 3) -> FrameInput:
+    return FrameInput(
+        dT_self=np.eye(4),
+        dT_others=np.tile(np.eye(4), (n, 1, 1)),
+        fresh=np.ones(n, dtype=bool),
+        ranges_m=np.full(n, np.nan),
+        bearings=np.zeros((0, 3)),
+    )
+
+
+def _relative_var(est: LocalEstimator) -> float:
+    """Variance of t_2 - t_1 along x from the joint (or block-diagonal) covariance [m^2]."""
+    assert est.cov_joint is not None
+    e = np.zeros(12)
+    e[3], e[9] = -1.0, 1.0
+    return float(e @ est.cov_joint @ e)
+
+
+def test_the_joint_prior_remembers_what_a_share_said_about_two_neighbours() -> None:
+    """Drone 1 sees drone 2 precisely once; neither is seen by us. With the joint prior the
+    relative position t_2 - t_1 stays known in the next frames, with the per-neighbour
+    blocks it is forgotten at once (its variance is the sum of the two marginals)."""
+    share = Share(
+        src=1,
+        ids=np.array([0, 2]),
+        t=np.array([[-3.0, 0.0, 0.0], [-3.0, 4.0, 0.0]]),
+        var=np.full(2, 1e-4),
+        observed=np.array([False, True]),
+    )
+    out = {}
+    for joint in (True, False):
+        est = _two_neighbours(joint)
+        est.predict(_blind_frame())
+        est.update((share,))
+        est.predict(_blind_frame())
+        est.update(())
+        if joint:
+            assert est.cov_joint is not None
+            blk = est.cov_joint.reshape(2, 6, 2, 6)[[0, 1], :, [0, 1], :]
+            np.testing.assert_allclose(est.cov, blk, atol=1e-12)
+            out[joint] = _relative_var(est)
+        else:
+            assert est.cov_joint is None
+            out[joint] = float(est.cov[0, 3, 3] + est.cov[1, 3, 3])
+    assert out[True] < 0.2 * out[False]

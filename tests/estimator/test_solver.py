@@ -378,3 +378,41 @@ def test_whitened_varying_rows_equal_the_dense_jacobian_times_m() -> None:
     rows = np.arange(prob.n_res)[prob.varying]
     fixed = np.delete(dense, rows, axis=0)
     np.testing.assert_array_equal(fixed, np.delete(prob.J_prior, rows, axis=0))
+
+
+def test_a_block_diagonal_joint_prior_is_the_per_variable_prior() -> None:
+    g = _rich_graph()
+    assert g.prior_sqrt_info is not None
+    W = g.prior_sqrt_info
+    cov = np.linalg.inv(np.swapaxes(W, 1, 2) @ W)
+    p = g.n_vars
+    blk = 6 * np.arange(p)[:, None] + np.arange(6)
+    C = np.zeros((6 * p, 6 * p))
+    C[blk[:, :, None], blk[:, None, :]] = cov
+    joint = dataclasses.replace(g, prior_sqrt_info=None, prior_cov_joint=C)
+    tight = PgoConfig(tol=1e-12, max_nfev=300)
+    a, b = solve(g, tight), solve(joint, tight)
+    np.testing.assert_allclose(b.t, a.t, atol=2e-6)
+    assert b.cost == pytest.approx(a.cost, rel=1e-9)
+    assert a.cov is not None and b.cov is not None and b.cov_joint is not None
+    np.testing.assert_allclose(b.cov, a.cov, rtol=1e-6, atol=1e-12)
+    # the joint posterior: its blocks are the marginals, symmetric, positive definite
+    np.testing.assert_allclose(b.cov_joint[blk[:, :, None], blk[:, None, :]], b.cov, atol=1e-12)
+    np.testing.assert_allclose(b.cov_joint, b.cov_joint.T, atol=1e-12)
+    assert np.linalg.eigvalsh(b.cov_joint).min() > 0
+    assert a.cov_joint is None
+
+
+def test_a_correlated_joint_prior_changes_the_solution_and_both_solvers_agree() -> None:
+    g = _rich_graph()
+    p = g.n_vars
+    a = np.random.default_rng(8).normal(size=(6 * p, 6 * p))
+    C = a @ a.T * 0.02 + np.eye(6 * p) * 0.1
+    joint = dataclasses.replace(g, prior_sqrt_info=None, prior_cov_joint=C)
+    tight = {"tol": 1e-12, "max_nfev": 300}
+    exact = solve(joint, PgoConfig(solver="exact", **tight))
+    pre = solve(joint, PgoConfig(**tight))
+    np.testing.assert_allclose(pre.t, exact.t, atol=2e-5)
+    assert pre.cov_joint is not None and exact.cov_joint is not None
+    np.testing.assert_allclose(pre.cov_joint, exact.cov_joint, rtol=1e-4, atol=1e-9)
+    assert np.abs(pre.t - solve(g, PgoConfig(**tight)).t).max() > 1e-3
