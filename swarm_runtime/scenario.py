@@ -178,8 +178,8 @@ class PgoSettings(_Model):
         description=(
             "UWB range std the estimator assumes [m]; null: sensors.uwb.noise_m. 0.15 is "
             "calibrated: against the simulator's truth the range error RMS is 0.17-0.20 m "
-            "in the forest and NLOS scenes (blocked lines are biased) and 0.05 m in LOS; "
-            "0.15 measured best of 0.05-0.3 with the joint prior (docs/results.md)"
+            "in the forest and NLOS scenes (blocked lines are biased) and 0.05 m in LOS "
+            "(docs/results.md)"
         ),
     )
     share_inflation: Annotated[float, Field(ge=1.0)] = Field(
