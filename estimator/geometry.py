@@ -33,8 +33,13 @@ def _angle_coeffs(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     theta: (...,) rotation angle [rad], non-negative.
     """
     small = theta < _SMALL_ANGLE
-    t = np.where(small, 1.0, theta)
     t2 = theta * theta
+    if not small.any():  # the common cases first: no where() over the three coefficients
+        s = np.sin(theta)
+        return s / theta, (1.0 - np.cos(theta)) / t2, (theta - s) / (t2 * theta)
+    if small.all():
+        return 1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0
+    t = np.where(small, 1.0, theta)
     a = np.where(small, 1.0 - t2 / 6.0, np.sin(t) / t)
     b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(t)) / (t * t))
     c = np.where(small, 1.0 / 6.0 - t2 / 120.0, (t - np.sin(t)) / (t * t * t))

@@ -64,7 +64,7 @@ def load_weights(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
 
 def _layer_norm(x: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
     """torch.nn.LayerNorm over the last axis of x (N, F); w, b: (F,)."""
-    xc = x - x.mean(-1, keepdims=True)
+    xc = x - np.add.reduce(x, axis=-1, keepdims=True) / x.shape[-1]
     inv = 1.0 / np.sqrt(np.einsum("nf,nf->n", xc, xc) / x.shape[-1] + LN_EPS)
     xc *= inv[:, None]
     xc *= w
@@ -133,9 +133,9 @@ class NumpyNet:
         n, f = x.shape
         qkv = (x @ self._qkv[k] + self._qkv_b[k]).reshape(n, 3, h, f // h).transpose(1, 2, 0, 3)
         logits = qkv[0] @ qkv[1].transpose(0, 2, 1) + bias
-        logits -= logits.max(-1, keepdims=True)
+        logits -= np.maximum.reduce(logits, axis=-1, keepdims=True)
         att = np.exp(logits)
-        att *= keep / att.sum(-1, keepdims=True)
+        att *= keep / np.add.reduce(att, axis=-1, keepdims=True)
         out = (att @ qkv[2]).transpose(1, 0, 2).reshape(n, f)
         y: np.ndarray = out @ self._out[k] + self._out_b[k]
         return y
