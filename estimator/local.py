@@ -187,7 +187,6 @@ class LocalEstimator:
         self.matcher = matcher
         self.others = np.array([j for j in range(n) if j != i], dtype=np.int64)
         self.reset(T_i_j, var_t, var_r)
-        self._index = {int(j): k for k, j in enumerate(self.others)}
         self._slot = np.full(n, -1, dtype=np.int64)  # drone id -> variable index, -1 = self
         self._slot[self.others] = np.arange(self.others.size)
         self._front: FrontEnd | None = None
@@ -250,7 +249,6 @@ class LocalEstimator:
             )
             joint = bound_joint_covariance(joint, _LO, _HI)
             cov = diagonal_blocks(joint)
-
         else:
             cov = propagate_covariance(
                 self.cov, self.T, T, inp.dT_self, dT_j, cfg.noise, stale, not self._ego_on
@@ -332,7 +330,7 @@ class LocalEstimator:
             else None,
             prior_cov_joint=None
             if fe.cov_joint is None
-            else _inflate_joint(fe.cov_joint, cfg.prior_inflation),
+            else _inflate(fe.cov_joint, cfg.prior_inflation),
             ego_sigma=np.array([cfg.noise.rot_sigma_rad] * 3 + [cfg.noise.trans_sigma_m] * 3)
             if self._ego_on
             else None,
@@ -342,12 +340,18 @@ class LocalEstimator:
             pair_var=pairs[3] if pairs else np.zeros(0),
         )
 
+    def _variable(self, drone: int) -> int | None:
+        """The variable index of a neighbour's drone id; None for us or an unknown id."""
+        d = int(drone)
+        v = int(self._slot[d]) if 0 <= d < self._slot.size else -1
+        return v if v >= 0 else None
+
     def _pair_factors(self, shares: tuple[Share, ...]) -> _Factors | None:
         """Neighbours' own UWB ranges as (src, dst, d (Q, 1), var) pair-range factors."""
         cfg = self.config
         src_l, dst_l, d_l = [], [], []
         for sh in shares:
-            s = self._index.get(int(sh.src))
+            s = self._variable(sh.src)
             if s is None or sh.ranges_m is None:
                 continue
             ids = np.asarray(sh.ids, dtype=np.int64).reshape(-1)
@@ -369,7 +373,7 @@ class LocalEstimator:
         cfg = self.config
         src_l, dst_l, t_l, var_l = [], [], [], []
         for sh in shares:
-            s = self._index.get(int(sh.src))
+            s = self._variable(sh.src)
             ids = np.asarray(sh.ids, dtype=np.int64).reshape(-1)
             if s is None or ids.size == 0:
                 continue
@@ -404,15 +408,11 @@ def solve(graph: PoseGraph, config: PgoConfig) -> SolveResult:
 
 
 def _inflate(cov: np.ndarray, factor: float) -> np.ndarray:
-    """Scale the position block (and its correlations) of (P, 6, 6) covariances."""
+    """Scale the position rows and columns (with their correlations) by sqrt(factor):
+    of (P, 6, 6) blocks, or of a joint (6P, 6P) covariance."""
     s = np.array([1.0, 1.0, 1.0] + [np.sqrt(factor)] * 3)
-    out: np.ndarray = cov * s[:, None] * s[None, :]
-    return out
-
-
-def _inflate_joint(cov: np.ndarray, factor: float) -> np.ndarray:
-    """:func:`_inflate` of a joint (6P, 6P) covariance."""
-    s = np.tile([1.0, 1.0, 1.0] + [np.sqrt(factor)] * 3, cov.shape[0] // 6)
+    if cov.ndim == 2:
+        s = np.tile(s, cov.shape[0] // 6)
     out: np.ndarray = cov * s[:, None] * s[None, :]
     return out
 

@@ -107,7 +107,6 @@ def propagate_joint_covariance(
     """
     p = T_prev.shape[0]
     F, G = _transition(T_prev, T_new, dT_i, dT_j)
-    blk = 6 * np.arange(p)[:, None] + np.arange(6)
     sr2, st2 = noise.rot_sigma_rad**2, noise.trans_sigma_m**2
     own = np.zeros((p, 6, 6))
     own[:, :3, :3] = sr2 * np.eye(3)
@@ -116,7 +115,7 @@ def propagate_joint_covariance(
     # F C F^T block by block: rows a by F_a, then columns b by F_b (batched 6 x 6 products)
     left = (F @ cov.reshape(p, 6, 6 * p)).reshape(6 * p, p, 6).transpose(1, 0, 2)
     out: np.ndarray = (left @ np.swapaxes(F, 1, 2)).transpose(1, 0, 2).reshape(6 * p, 6 * p)
-    out[blk[:, :, None], blk[:, None, :]] += own
+    out += block_diagonal(own)
     if include_observer:
         H = np.zeros((p, 6, 3))
         H[:, 3:, :] = -np.eye(3)
@@ -125,20 +124,23 @@ def propagate_joint_covariance(
     return 0.5 * (out + out.T)
 
 
+def _block_index(p: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices (P, 6, 1), (P, 1, 6) of the P diagonal 6 x 6 blocks."""
+    blk = 6 * np.arange(p)[:, None] + np.arange(6)
+    return blk[:, :, None], blk[:, None, :]
+
+
 def block_diagonal(blocks: np.ndarray) -> np.ndarray:
     """(P, 6, 6) blocks -> the (6P, 6P) block-diagonal matrix."""
     p = blocks.shape[0]
-    blk = 6 * np.arange(p)[:, None] + np.arange(6)
     out = np.zeros((6 * p, 6 * p))
-    out[blk[:, :, None], blk[:, None, :]] = blocks
+    out[_block_index(p)] = blocks
     return out
 
 
 def diagonal_blocks(joint: np.ndarray) -> np.ndarray:
     """(6P, 6P) -> its (P, 6, 6) diagonal blocks (a copy)."""
-    p = joint.shape[0] // 6
-    blk = 6 * np.arange(p)[:, None] + np.arange(6)
-    out: np.ndarray = joint[blk[:, :, None], blk[:, None, :]]
+    out: np.ndarray = joint[_block_index(joint.shape[0] // 6)]
     return out
 
 

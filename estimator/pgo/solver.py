@@ -54,6 +54,7 @@ from estimator.pgo.factors import (
     share_factor_at,
 )
 from estimator.pgo.graph import ROBUST_METHODS, PgoConfig, PoseGraph, SolveResult
+from estimator.propagation import block_diagonal, diagonal_blocks
 
 
 def masked_huber(
@@ -153,7 +154,7 @@ class _Problem:
         self.ego_A = self._ego_jac() if self.ego else np.zeros((p, 6, 6))
         # the joint prior's W = L^-1 for C = L L^T, so W^T W = inv(C)
         C = g.prior_cov_joint
-        self.W_joint = None if C is None else _inverse_transpose(_cholesky_ridge(C)).T
+        self.W_joint = None if C is None else _lower_inverse(_cholesky_ridge(C))
         self.J_prior = self._prior_jacobian()
         # rows whose Jacobian depends on x: the measurement factors (priors and ego are fixed);
         # the robust loss applies to exactly these
@@ -250,8 +251,7 @@ class _Problem:
                 e = np.arange(6)
                 J[self.n_res - 6 + e, 6 * p + e] = 1.0 / g.ego_sigma
         elif g.prior_sqrt_info is not None:
-            blk = 6 * np.arange(p)[:, None] + np.arange(6)
-            J[blk[:, :, None], blk[:, None, :]] = g.prior_sqrt_info
+            J[: 6 * p, : 6 * p] = block_diagonal(g.prior_sqrt_info)
             if self.ego:
                 assert g.ego_sigma is not None
                 J[: 6 * p, 6 * p :] = -(g.prior_sqrt_info @ self.ego_A).reshape(-1, 6)
@@ -348,19 +348,18 @@ def _posterior(
     H = J.T @ J
     n = H.shape[0]
     Mt = np.eye(n) if M is None else M.T
-    blk = 6 * np.arange(p)[:, None] + np.arange(6)
     try:
         # inv(H) = K^-T K^-1 with H = K K^T, so the covariance of x is G^T G, G = K^-1 M^T
         G = solve_triangular(cholesky(H, lower=True), Mt, lower=True)[:, : 6 * p]
         if joint:
             C = G.T @ G
-            return C[blk[:, :, None], blk[:, None, :]], C
+            return diagonal_blocks(C), C
         Gb = G.reshape(n, p, 6)
         out: np.ndarray = np.einsum("kpi,kpj->pij", Gb, Gb)
         return out, None
     except LinAlgError:
         C = (Mt.T @ np.linalg.pinv(H) @ Mt)[: 6 * p, : 6 * p]
-        return C[blk[:, :, None], blk[:, None, :]], C if joint else None
+        return diagonal_blocks(C), C if joint else None
 
 
 def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
@@ -371,7 +370,7 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
         z, z3 = np.zeros(0), np.zeros((0, 3))
         return SolveResult(np.zeros((0, 3, 3)), z3, z, z, 0.0, 0, True)
     prob = _Problem(graph)
-    joint = graph.prior_cov_joint is not None
+    joint = prob.W_joint is not None
     x0 = np.concatenate([np.zeros((p, 3)), graph.prior_t], axis=1).ravel()
     if prob.ego:
         x0 = np.concatenate([x0, np.zeros(6)])
@@ -522,13 +521,18 @@ def _cholesky_ridge(H: np.ndarray) -> np.ndarray:
     return np.eye(n)
 
 
-def _inverse_transpose(L: np.ndarray) -> np.ndarray:
-    """L^-T of a lower-triangular L (n, n)."""
+def _lower_inverse(L: np.ndarray) -> np.ndarray:
+    """L^-1 of a lower-triangular L (n, n), itself lower triangular."""
     inv, info = lapack.dtrtri(L, lower=1)
     if info != 0:
         raise LinAlgError(f"dtrtri failed with info {info}")
-    out: np.ndarray = inv.T
+    out: np.ndarray = inv
     return out
+
+
+def _inverse_transpose(L: np.ndarray) -> np.ndarray:
+    """L^-T of a lower-triangular L (n, n)."""
+    return _lower_inverse(L).T
 
 
 def _whitening(H: np.ndarray) -> np.ndarray:
