@@ -1,9 +1,10 @@
 """The learned matcher as the agents run it: a numpy forward pass of the trained network.
 
 :class:`LearnedMatcher` loads weights exported from :class:`estimator.matching.gnn.MatcherNet`
-(an ``.npz`` of float64 arrays plus the network config as JSON) and computes, for one frame,
-exactly what the torch model computes (tested to 1e-5 on the shipped weights), without
-importing torch: an agent then starts in a fraction of a second and stays small in memory.
+(an ``.npz`` of the float32 weights, packed, plus the network config as JSON) and
+computes, for one frame, exactly what the torch model computes (tested to 1e-5 on the
+shipped weights), without importing torch: an agent then starts in a fraction of a
+second and stays small in memory.
 
 The Sinkhorn iterations run in the exp domain with each row scaled by its maximum, which
 is the log-space algorithm of :mod:`estimator.matching.sinkhorn` up to rounding: every
@@ -30,6 +31,8 @@ MIN_LOG_VAR = math.log(1e-4)
 MAX_LOG_VAR = math.log(UNMATCHED_VARIANCE_M2)
 LN_EPS = 1e-5
 CONFIG_KEY = "__config__"
+INDEX_KEY = "__index__"  # JSON [[name, shape], ...] of the packed weights, in order
+PACKED_KEY = "__weights__"  # every weight as float32, raveled and concatenated
 DEFAULT_WEIGHTS = "learned-v1.npz"
 
 
@@ -39,27 +42,61 @@ def default_weights_path() -> Path:
 
 
 def save_weights(path: Path, weights: dict[str, np.ndarray], config: dict[str, Any]) -> None:
-    """Write weights (name -> array) and the network config into one ``.npz`` file."""
+    """Write weights (name -> array) and the network config into one ``.npz`` file.
+
+    The weights go as one packed float32 array plus a JSON index of names and shapes, not
+    compressed: float32 weights hardly compress (1.34 MB zipped of 1.42 MB), and one
+    array loads in about 1 ms where 146 zipped ones took 27 ms of an agent's start-up.
+    """
     arrays = {k: np.asarray(v, dtype=np.float32) for k, v in weights.items()}
-    arrays[CONFIG_KEY] = np.frombuffer(json.dumps(config).encode(), dtype=np.uint8)
+    index = [[k, list(a.shape)] for k, a in arrays.items()]
+    packed = np.concatenate([a.ravel() for a in arrays.values()] or [np.zeros(0, np.float32)])
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "wb") as f:
-        np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
+        parts = {CONFIG_KEY: _json_bytes(config), INDEX_KEY: _json_bytes(index), PACKED_KEY: packed}
+        np.savez(f, **parts)  # type: ignore[arg-type]
 
 
 def load_weights(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """Read a file written by :func:`save_weights`: (float64 weights, config dict)."""
+    """Read a file written by :func:`save_weights`: (float64 weights, config dict).
+
+    Also reads the earlier layout (one compressed float32 array per weight).
+    """
     try:
         with np.load(path) as z:
             if CONFIG_KEY not in z.files:
                 raise ValueError(f"{path}: not a matcher weights file (no {CONFIG_KEY} entry)")
             config = json.loads(bytes(z[CONFIG_KEY]).decode())
-            weights = {k: z[k].astype(np.float64) for k in z.files if k != CONFIG_KEY}
-    except (OSError, EOFError, ValueError) as exc:
-        if isinstance(exc, ValueError) and "not a matcher weights file" in str(exc):
+            if PACKED_KEY in z.files:
+                weights = _unpack(z[PACKED_KEY], json.loads(bytes(z[INDEX_KEY]).decode()), path)
+            else:
+                weights = {k: z[k].astype(np.float64) for k in z.files if k != CONFIG_KEY}
+    except (OSError, EOFError, KeyError, ValueError) as exc:
+        if isinstance(exc, ValueError) and str(exc).startswith(f"{path}: "):
             raise
         raise ValueError(f"{path}: cannot read matcher weights ({exc})") from None
     return weights, config
+
+
+def _json_bytes(obj: Any) -> np.ndarray:
+    return np.frombuffer(json.dumps(obj).encode(), dtype=np.uint8)
+
+
+def _unpack(packed: np.ndarray, index: list[Any], path: Path) -> dict[str, np.ndarray]:
+    """Split the packed float32 array (K,) into float64 weights by the index
+    [[name, shape], ...]; ValueError if the sizes disagree."""
+    sizes = [math.prod(shape) for _, shape in index]
+    if packed.ndim != 1 or sum(sizes) != packed.size:
+        raise ValueError(
+            f"{path}: the weight index describes {sum(sizes)} values, the file holds "
+            f"{packed.size}; the file is damaged: export the weights again"
+        )
+    flat = packed.astype(np.float64)
+    bounds = np.cumsum([0, *sizes])
+    return {
+        str(name): flat[a:b].reshape(shape)
+        for (name, shape), a, b in zip(index, bounds[:-1], bounds[1:], strict=True)
+    }
 
 
 def _layer_norm(x: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:

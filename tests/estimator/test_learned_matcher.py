@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,9 @@ from estimator.matching.config import GnnConfig
 from estimator.matching.features import frame_features
 from estimator.matching.gnn import MatcherNet, collate, export_weights, import_weights
 from estimator.matching.learned import (
+    CONFIG_KEY,
+    INDEX_KEY,
+    PACKED_KEY,
     LearnedMatcher,
     default_weights_path,
     load_weights,
@@ -150,3 +154,34 @@ def test_bad_weights_file_gives_a_clear_error(tmp_path: Path) -> None:
     np.savez(other, a=np.zeros(3))
     with pytest.raises(ValueError, match="not a matcher weights file"):
         LearnedMatcher(other)
+
+
+def test_weights_earlier_layout_loads_the_same(tmp_path: Path) -> None:
+    """Files of the earlier layout (one compressed float32 array per weight) still load,
+    to the same values as the packed layout."""
+    weights, config = load_weights(default_weights_path())
+    old = tmp_path / "old.npz"
+    arrays = {k: v.astype(np.float32) for k, v in weights.items()}
+    arrays[CONFIG_KEY] = np.frombuffer(json.dumps(config).encode(), dtype=np.uint8)
+    np.savez_compressed(old, **arrays)  # type: ignore[arg-type]
+    got, got_config = load_weights(old)
+    assert got_config == config
+    assert list(got) == list(weights)
+    for k, v in weights.items():
+        np.testing.assert_array_equal(got[k], v)
+
+
+def test_weights_damaged_index_is_a_clear_error(tmp_path: Path) -> None:
+    weights, config = load_weights(default_weights_path())
+    path = tmp_path / "w.npz"
+    save_weights(path, weights, config)
+    with np.load(path) as z:
+        parts = {k: z[k] for k in z.files}
+    parts[PACKED_KEY] = parts[PACKED_KEY][:-3]
+    np.savez(path, **parts)
+    with pytest.raises(ValueError, match="the file is damaged"):
+        load_weights(path)
+    parts.pop(INDEX_KEY)
+    np.savez(path, **parts)
+    with pytest.raises(ValueError, match="cannot read matcher weights"):
+        load_weights(path)
