@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint clean
+.PHONY: demo test lint clean bytecode
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -13,10 +13,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev,evo]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+# Our modules' bytecode, as `pip install` (non-editable) writes it: the editable install
+# leaves it to the interpreter, which does not write it where PYTHONDONTWRITEBYTECODE is
+# set (as on these machines), so every agent compiled 33 modules from source at start
+# (35 ms). compileall only recompiles what changed.
+bytecode: $(STAMP)
+	$(BIN)/python -m compileall -q swarm_runtime agents estimator
+
+demo: bytecode
 	$(BIN)/swarm run scenarios/demo.yaml
 
-test: $(STAMP)
+test: bytecode
 	$(BIN)/ruff check swarm_runtime agents estimator tests benchmarks
 	$(BIN)/ruff format --check swarm_runtime agents estimator tests benchmarks
 	$(BIN)/mypy
