@@ -60,6 +60,7 @@ class AgentStats:
     missing: int = 0
     late: int = 0
     deadline_misses: int = 0
+    pgo_skipped: int = 0
 
 
 class Agent:
@@ -185,7 +186,7 @@ class Agent:
         if self._phase != "idle":  # a new frame before this one finished (realtime)
             self.stats.deadline_misses += 1
         while self._phase != "idle":
-            self._finish_phase(force=True)
+            self._finish_phase(force=True, behind=True)
         self._t_start = time.perf_counter()
         if not self.initialized:
             self._initialize()
@@ -251,8 +252,9 @@ class Agent:
         if self._phase != "idle" and time.monotonic() >= self._deadline:
             self._finish_phase(force=True)
 
-    def _finish_phase(self, force: bool = False) -> None:
-        """Leave the current phase (``force``: the wait ran out or a new frame came)."""
+    def _finish_phase(self, force: bool = False, behind: bool = False) -> None:
+        """Leave the current phase (``force``: the wait ran out or a new frame came;
+        ``behind``: the new frame came)."""
         if force:
             topic = keys.TOPIC_PVO if self._phase == "pvo" else keys.TOPIC_POSES
             got = self._arrived.get((topic, self.core.frame), set())
@@ -267,11 +269,23 @@ class Agent:
                 self._finish_phase()
             return
         if self._phase == "poses":
-            self._publish_estimate()
+            self._publish_estimate(optimize=not self._skip_pgo(behind))
             self._phase = "idle"
 
-    def _publish_estimate(self) -> None:
-        est = self.core.estimate().estimate
+    def _skip_pgo(self, behind: bool) -> bool:
+        """Realtime, with ``network.realtime_skip_pgo``: skip this frame's PGO when the
+        agent is behind, the next frame's sensors already here (or taken: ``behind``). An
+        agent that cannot keep up then catches up with front-end frames, instead of
+        queueing frames and estimating ever older ones (measured at 16 drones on 2 cores
+        without it: 6.7 frames/s of 10, and a frame's estimate 5 s old at p99)."""
+        if self.sc.mode != "realtime" or not self.sc.network.realtime_skip_pgo:
+            return False
+        return behind or self.bus.pending(keys.TOPIC_SENSORS) > 0
+
+    def _publish_estimate(self, optimize: bool = True) -> None:
+        if not optimize:
+            self.stats.pgo_skipped += 1
+        est = self.core.estimate(optimize).estimate
         frame = self.core.frame
         latency_ms = (time.perf_counter() - self._t_start) * 1e3
         self.stats.frames += 1
@@ -288,6 +302,7 @@ class Agent:
             dropped=self.stats.dropped_injected,
             late=self.stats.late,
             deadline_misses=self.stats.deadline_misses,
+            pgo_skipped=self.stats.pgo_skipped,
         )
         # metered under its own topic: not comm load, but it crosses the link
         self.bus.put(keys.telemetry(self.run, self.drone), encode(tel), "telemetry")
@@ -318,6 +333,7 @@ def _write_stats(path: Path, agent: Agent, bus: Bus) -> None:
         "missing": agent.stats.missing,
         "late": agent.stats.late,
         "deadline_misses": agent.stats.deadline_misses,
+        "pgo_skipped": agent.stats.pgo_skipped,
         "meter": bus.meter.totals(),  # topic -> [tx_bytes, tx_msgs, rx_bytes, rx_msgs]
         "wire": _wire_totals(bus),  # the same for every sample that crossed the link
         "overhead_bytes_per_msg": OVERHEAD_BYTES_PER_MSG,

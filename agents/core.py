@@ -209,8 +209,9 @@ class AgentCore:
             ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
         )
 
-    def estimate(self) -> FrameOutput:
-        """Optimize the frame with whatever neighbours' poses of this frame arrived."""
+    def estimate(self, optimize: bool = True) -> FrameOutput:
+        """Optimize the frame with whatever neighbours' poses of this frame arrived
+        (``optimize`` False: finish it without the PGO, see LocalEstimator.update)."""
         shares = tuple(
             Share(
                 src=p.drone,
@@ -222,7 +223,7 @@ class AgentCore:
             )
             for p in self.neighbours.shares(self.frame)
         )
-        return FrameOutput(estimate=self.estimator.update(shares))
+        return FrameOutput(estimate=self.estimator.update(shares, optimize))
 
 
 __all__ = ["AgentCore", "FrameOutput", "estimator_config", "initial_state"]

@@ -1,4 +1,4 @@
-"""Per-neighbour bookkeeping: last odometry increment, freshness, last shared estimate."""
+"""Per-neighbour bookkeeping: recent odometry increments, freshness, last shared estimate."""
 
 from __future__ import annotations
 
@@ -11,9 +11,10 @@ from swarm_runtime.messages import PosesMsg, PvoMsg
 
 
 def pvo_to_pose(pvo: np.ndarray) -> np.ndarray:
-    """(6,) [rotvec rad, t m] increment -> (4, 4) pose of the body at t in its frame at t-1."""
+    """(..., 6) [rotvec rad, t m] increments -> (..., 4, 4) poses of the body at t in its
+    frame at t-1."""
     p = np.asarray(pvo, dtype=float)
-    return pose_from_rotvec(p[:3], p[3:])
+    return pose_from_rotvec(p[..., :3], p[..., 3:])
 
 
 HOLD_WINDOW = 10  # increments averaged into the motion held while a neighbour is silent
@@ -23,15 +24,15 @@ HOLD_WINDOW = 10  # increments averaged into the motion held while a neighbour i
 class Neighbour:
     """What drone i knows about neighbour j from the network.
 
-    last_dT is what propagation uses: the frame's increment when it arrived, otherwise the
-    mean of the last HOLD_WINDOW increments (one noisy increment held for seconds would
-    integrate its noise over and over).
+    The motion that propagation uses (:meth:`NeighbourTable.increments`) is the frame's
+    increment when it arrived, otherwise the mean of the last HOLD_WINDOW increments (one
+    noisy increment held for seconds would integrate its noise over and over). Increments
+    are kept as they arrived, (6,) [rotvec rad, t m]; their poses are made once per frame,
+    for every neighbour at once, not per message.
     """
 
     drone: int
-    last_dT: np.ndarray = field(default_factory=lambda: np.eye(4))
-    held_dT: np.ndarray = field(default_factory=lambda: np.eye(4))
-    recent: list[np.ndarray] = field(default_factory=list)
+    recent: list[np.ndarray] = field(default_factory=list)  # the last HOLD_WINDOW, oldest first
     last_pvo_frame: int = -1
     share: PosesMsg | None = None
 
@@ -51,10 +52,8 @@ class NeighbourTable:
     def on_pvo(self, msg: PvoMsg) -> None:
         nb = self.table.get(msg.drone)
         if nb is not None and msg.frame > nb.last_pvo_frame:
-            nb.last_dT = pvo_to_pose(msg.pvo)
             nb.last_pvo_frame = msg.frame
             nb.recent = [*nb.recent[-(HOLD_WINDOW - 1) :], np.asarray(msg.pvo, dtype=float)]
-            nb.held_dT = pvo_to_pose(np.mean(nb.recent, axis=0))
 
     def on_poses(self, msg: PosesMsg) -> None:
         nb = self.table.get(msg.drone)
@@ -63,12 +62,13 @@ class NeighbourTable:
 
     def increments(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """(N, 4, 4) increments for ``frame`` (held where lost) and (N,) bool fresh."""
-        dT = np.tile(np.eye(4), (self.n, 1, 1))
         fresh = np.ones(self.n, dtype=bool)
+        pvo = np.zeros((self.n, 6))  # the identity for us and for neighbours never heard
         for j, nb in self.table.items():
             fresh[j] = nb.last_pvo_frame == frame
-            dT[j] = nb.last_dT if fresh[j] else nb.held_dT
-        return dT, fresh
+            if nb.recent:
+                pvo[j] = nb.recent[-1] if fresh[j] else np.mean(nb.recent, axis=0)
+        return pvo_to_pose(pvo), fresh
 
     def shares(self, frame: int) -> list[PosesMsg]:
         """Neighbours' front-end outputs of ``frame`` (older ones are not used)."""

@@ -11,10 +11,12 @@ one subscriber's copy of those two topics to the router's work. It samples
 ``/proc/<pid>/stat`` (utime + stime) and ``/proc/<pid>/status`` (VmHWM) of the
 launcher's children. Printed per size:
 
-- world fps: frames the world published per second (the scenario rate is 10 Hz);
+- world fps: frames the world published per second (the scenario rate is 10 Hz, --rate);
 - agent fps: frames each agent finished per second, mean and slowest agent;
 - misses: agent-frames cut short because the next frame came (metrics.json
   ``reliability``), as a share of all agent-frames;
+- pgo%: agent-frames that ran the PGO; the others were finished without it because the
+  agent was behind (``network.realtime_skip_pgo``, metrics.json ``pgo_skipped``);
 - lag p50 / p99: the world's publication of a frame to an agent's telemetry of it [ms];
 - CPU per agent before the first frame (start-up: imports, session, waiting) and during
   the flight [s], the flight's as a share of one core, peak RSS per agent (mean / max)
@@ -44,17 +46,19 @@ from swarm_runtime.messages import TelemetryMsg, TruthMsg, decode
 from swarm_runtime.transport import Bus, SessionConfig, free_tcp_port, open_session
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
-RATE_HZ = 10.0
+RATE_HZ = 10.0  # the scenario rate (--rate)
 CONNECT_TIMEOUT_S = 60.0
 
 
-def scenario(n: int, duration_s: float, run_id: str, endpoint: str) -> dict[str, object]:
+def scenario(
+    n: int, duration_s: float, run_id: str, endpoint: str, rate_hz: float = RATE_HZ
+) -> dict[str, object]:
     """The forest of benchmarks/frame.py in realtime mode, as a raw scenario mapping."""
     return {
         "name": f"bench-swarm-{n}",
         "seed": 11,
         "duration_s": duration_s,
-        "rate_hz": RATE_HZ,
+        "rate_hz": rate_hz,
         "mode": "realtime",
         "world": {"area_m": [70, 30, 3], "forest": {"count": 300, "clearance_m": 0.4}},
         "formation": {"drones": n, "radius_m": 3.0 + 0.25 * n, "spin_rad_s": 0.02},
@@ -174,13 +178,14 @@ def _connect(endpoint: str, deadline: float) -> SessionConfig:
             time.sleep(0.2)
 
 
-def run(n: int, duration_s: float, workdir: Path) -> Result:
+def run(n: int, duration_s: float, workdir: Path, rate_hz: float = RATE_HZ) -> Result:
     """One realtime ``swarm run`` of ``n`` drones, observed from outside."""
     run_id, endpoint = f"bench{n}", f"tcp/127.0.0.1:{free_tcp_port()}"
     scn = workdir / f"swarm-{n}.yaml"
-    scn.write_text(yaml.safe_dump(scenario(n, duration_s, run_id, endpoint)), encoding="utf-8")
+    raw = scenario(n, duration_s, run_id, endpoint, rate_hz)
+    scn.write_text(yaml.safe_dump(raw), encoding="utf-8")
     run_dir = workdir / f"run-{n}"
-    frames = int(round(duration_s * RATE_HZ))
+    frames = int(round(duration_s * rate_hz))
     argv = [sys.executable, "-m", "swarm_runtime.cli", "run", str(scn), "--out", str(run_dir)]
     with (workdir / f"launcher-{n}.log").open("wb") as log:
         proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)
@@ -237,6 +242,7 @@ def report(r: Result) -> str:
     per_agent = m["reliability"]["per_agent"]  # type: ignore[index]
     misses = sum(a["deadline_misses"] for a in per_agent.values())
     agent_frames = sum(a["frames"] for a in per_agent.values())
+    skipped = sum(a.get("pgo_skipped", 0) for a in per_agent.values())
     lag = tl.lag_ms()
     p50, p99 = np.percentile(lag, [50, 99]) if lag.size else (np.nan, np.nan)
     starts = {k: v.cpu_s for k, v in r.start.items()}
@@ -252,7 +258,8 @@ def report(r: Result) -> str:
 
     return (
         f"{r.n:>6} {tl.fps(tl.truth):>5.1f} {np.mean(agent_fps):>5.1f} {min(agent_fps):>5.1f}"
-        f" {100 * misses / max(agent_frames, 1):>6.1f} {p50:>6.0f} {p99:>6.0f}"
+        f" {100 * misses / max(agent_frames, 1):>6.1f}"
+        f" {100 * (1 - skipped / max(agent_frames, 1)):>5.0f} {p50:>6.0f} {p99:>6.0f}"
         f" {init:>5.2f} {cpu.mean():>6.2f} {100 * cpu.mean() / r.flight_s:>5.0f}"
         f" {rss.mean():>5.0f} {rss.max():>5.0f} {proc('world')} {proc('launcher')}"
         f" {m['rpe_rmse_m']:>6.3f}"
@@ -260,7 +267,8 @@ def report(r: Result) -> str:
 
 
 HEADER = (
-    f"{'drones':>6} {'world':>5} {'agent':>5} {'min':>5} {'miss%':>6} {'lag50':>6} {'lag99':>6}"
+    f"{'drones':>6} {'world':>5} {'agent':>5} {'min':>5} {'miss%':>6} {'pgo%':>5}"
+    f" {'lag50':>6} {'lag99':>6}"
     f" {'init':>5} {'cpu_s':>6} {'cpu%':>5} {'rss':>5} {'rssmx':>5} {'wcpu':>5} {'wrss':>5}"
     f" {'lcpu':>5} {'lrss':>5} {'rpe':>6}"
 )
@@ -270,13 +278,20 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="4 drones, 3 s of flight (CI)")
     p.add_argument("--duration", type=float, default=6.0, help="seconds of flight per size")
+    p.add_argument("--sizes", type=int, nargs="*", help="drone counts (default 4 8 16 32)")
+    p.add_argument("--rate", type=float, default=RATE_HZ, help="scenario rate [Hz]")
     args = p.parse_args()
     sizes, duration = ((4,), 3.0) if args.quick else ((4, 8, 16, 32), args.duration)
-    print(f"realtime, 10 Hz, {duration:g} s of flight; fps in frames/s, lag in ms, RSS in MiB")
+    if args.sizes:
+        sizes = tuple(args.sizes)
+    print(
+        f"realtime, {args.rate:g} Hz, {duration:g} s of flight; fps in frames/s, lag in ms,"
+        " RSS in MiB"
+    )
     print(HEADER)
     with tempfile.TemporaryDirectory(prefix="bench-swarm-") as tmp:
         for n in sizes:
-            print(report(run(n, duration, Path(tmp))), flush=True)
+            print(report(run(n, duration, Path(tmp), args.rate)), flush=True)
 
 
 if __name__ == "__main__":

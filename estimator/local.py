@@ -34,6 +34,7 @@ from estimator.propagation import (
     bound_covariance,
     bound_joint_covariance,
     diagonal_blocks,
+    observer_noise,
     propagate_covariance,
     propagate_joint_covariance,
     propagate_priors,
@@ -263,15 +264,25 @@ class LocalEstimator:
         self._front = FrontEnd(o.copy(), T, cov, ranges, match, joint)
         return self._front
 
-    def update(self, shares: tuple[Share, ...] = ()) -> FrameEstimate:
-        """Optimize the frame predicted last with the neighbours' same-frame shares."""
+    def update(self, shares: tuple[Share, ...] = (), optimize: bool = True) -> FrameEstimate:
+        """Optimize the frame predicted last with the neighbours' same-frame shares.
+
+        optimize: False finishes the frame without the PGO (an agent behind in realtime):
+        the front end's matches replace their priors, as with the PGO off, and the
+        observer's own odometry noise that the PGO's ego variable would have taken is
+        added to the covariance.
+        """
         fe, cfg = self._front, self.config
         if fe is None:
             raise RuntimeError("update() called before predict()")
         self._front = None
         T, cov = fe.T_prior.copy(), fe.cov.copy()
         joint = fe.cov_joint
-        if cfg.use_observations and cfg.pgo_enabled:
+        if not optimize and self._ego_on:
+            extra = observer_noise(fe.T_prior, cfg.noise)
+            joint = None if joint is None else joint + extra
+            cov = cov + diagonal_blocks(extra)
+        if cfg.use_observations and cfg.pgo_enabled and optimize:
             graph = self._graph(
                 fe,
                 self._share_factors(shares) if cfg.use_shares else None,

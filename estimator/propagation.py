@@ -117,11 +117,28 @@ def propagate_joint_covariance(
     out: np.ndarray = (left @ np.swapaxes(F, 1, 2)).transpose(1, 0, 2).reshape(6 * p, 6 * p)
     out += block_diagonal(own)
     if include_observer:
-        H = np.zeros((p, 6, 3))
-        H[:, 3:, :] = -np.eye(3)
-        Gs, Hs = G.reshape(6 * p, 3), H.reshape(6 * p, 3)
-        out += sr2 * (Gs @ Gs.T) + st2 * (Hs @ Hs.T)
+        out += _observer_noise(G, noise)
     return 0.5 * (out + out.T)
+
+
+def observer_noise(T_new: np.ndarray, noise: ProcessNoise) -> np.ndarray:
+    """(6P, 6P) covariance that one frame of the observer's own odometry noise adds to its
+    P neighbours at T_new (P, 4, 4): what :func:`propagate_joint_covariance` adds with
+    include_observer. For a frame propagated without it (left to the PGO's ego variable)
+    whose PGO then did not run."""
+    G = np.concatenate([-np.swapaxes(T_new[:, :3, :3], 1, 2), skew(T_new[:, :3, 3])], axis=1)
+    return _observer_noise(G, noise)
+
+
+def _observer_noise(G: np.ndarray, noise: ProcessNoise) -> np.ndarray:
+    """The observer's noise through G (P, 6, 3) for its rotation and -I on each position
+    for its translation, common to every neighbour: (6P, 6P)."""
+    p = G.shape[0]
+    H = np.zeros((p, 6, 3))
+    H[:, 3:, :] = -np.eye(3)
+    Gs, Hs = G.reshape(6 * p, 3), H.reshape(6 * p, 3)
+    out: np.ndarray = noise.rot_sigma_rad**2 * (Gs @ Gs.T) + noise.trans_sigma_m**2 * (Hs @ Hs.T)
+    return out
 
 
 def _block_index(p: int) -> tuple[np.ndarray, np.ndarray]:

@@ -152,6 +152,7 @@ class TelemetryMsg:
     dropped: int = 0  # cumulative messages dropped by injected faults on receipt
     late: int = 0  # cumulative neighbour messages that arrived after their frame
     deadline_misses: int = 0  # cumulative frames cut short because the next one came
+    pgo_skipped: int = 0  # cumulative frames finished without the PGO, the agent behind
 
 
 @dataclass(frozen=True)
@@ -245,6 +246,7 @@ def encode(msg: Message, encoding: WireEncoding = WireEncoding.COMPACT) -> bytes
                 msg.dropped,
                 msg.late,
                 msg.deadline_misses,
+                msg.pgo_skipped,
             ]
         )
     if isinstance(msg, ControlMsg):
@@ -508,7 +510,8 @@ def _decode_poses_compact(f: list[Any]) -> PosesMsg:
 
 
 def _decode_telemetry(f: list[Any]) -> TelemetryMsg:
-    _expect(f, 14, "telemetry")
+    if len(f) not in (14, 15):  # 14: written before pgo_skipped (older recordings)
+        raise MessageError(f"telemetry message has {len(f)} fields, expected 15")
     if not isinstance(f[4], bytes) or len(f[4]) % 24 or len(f[4]) > MAX_DRONES * 24:
         raise MessageError("t_est must be N x 3 float64")
     n = len(f[4]) // 24
@@ -537,6 +540,7 @@ def _decode_telemetry(f: list[Any]) -> TelemetryMsg:
         dropped=_int(f[11], "dropped", 0, 2**62),
         late=_int(f[12], "late", 0, 2**62),
         deadline_misses=_int(f[13], "deadline_misses", 0, 2**62),
+        pgo_skipped=_int(f[14], "pgo_skipped", 0, 2**62) if len(f) > 14 else 0,
     )
 
 

@@ -49,6 +49,7 @@ FRAME_COLUMNS = [
     "dropped",
     "late",
     "deadline_misses",
+    "pgo_skipped",
 ]
 
 
@@ -171,6 +172,7 @@ class Recorder:
                 tel.dropped,
                 tel.late,
                 tel.deadline_misses,
+                tel.pgo_skipped,
             ]
         )
         second = int(tel.frame // self.scenario.rate_hz)

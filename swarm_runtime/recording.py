@@ -111,6 +111,7 @@ FIELDS: dict[type, dict[str, str]] = {
         "dropped": "int, messages dropped by injected faults (cumulative)",
         "late": "int, neighbour messages that came after their frame (cumulative)",
         "deadline_misses": "int, frames cut short in realtime mode (cumulative)",
+        "pgo_skipped": "int, realtime frames finished without the PGO, behind (cumulative)",
     },
 }
 

@@ -43,7 +43,7 @@ ESTIMATE_COLUMNS = (
 )  # fmt: skip
 COMM_COLUMNS = ("second", "agent", "tx_bytes", "tx_msgs", "rx_bytes", "rx_msgs")
 FRAME_COLUMNS = ("frame", "agent", "latency_ms", "rejected", "stale")
-RELIABILITY_COLUMNS = ("dropped", "late", "deadline_misses")  # newer recorders; optional
+RELIABILITY_COLUMNS = ("dropped", "late", "deadline_misses", "pgo_skipped")  # optional
 _RATE_KEYS = ("tx_bytes", "rx_bytes", "tx_msgs", "rx_msgs")
 
 Table = dict[str, np.ndarray]
@@ -213,13 +213,17 @@ def load_run(run_dir: Path) -> RunData:
 
 
 def _frames_table(path: Path) -> Table | None:
-    """frames.csv, with the reliability columns when the recorder wrote them."""
-    if path.is_file():
-        try:
-            return read_table(path, FRAME_COLUMNS + RELIABILITY_COLUMNS)
-        except ReportError:
-            pass
-    return _optional_table(path, FRAME_COLUMNS)
+    """frames.csv, with those of the reliability columns that the recorder wrote (older
+    recorders wrote fewer or none)."""
+    if not path.is_file():
+        return _optional_table(path, FRAME_COLUMNS)
+    try:
+        with path.open(encoding="utf-8", errors="replace") as f:
+            header = {h.strip() for h in next(csv.reader([f.readline()]))}
+    except (OSError, StopIteration):
+        header = set()
+    extra = tuple(c for c in RELIABILITY_COLUMNS if c in header)
+    return _optional_table(path, FRAME_COLUMNS + extra)
 
 
 # --------------------------------------------------------------------------- metrics
@@ -333,6 +337,7 @@ def _reliability(info: RunInfo, comm: Table | None, frames: Table | None) -> dic
                 ("dropped_injected", "dropped"),
                 ("late", "late"),
                 ("deadline_misses", "deadline_misses"),
+                ("pgo_skipped", "pgo_skipped"),
             ):
                 if col in frames:
                     row[key] = int(frames[col][mine].max()) if mine.any() else 0

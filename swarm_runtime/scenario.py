@@ -266,6 +266,14 @@ class NetworkConfig(_Model):
     )
     lockstep_timeout_s: PositiveFloat = 10.0
     start_timeout_s: PositiveFloat = 60.0
+    realtime_skip_pgo: bool = Field(
+        default=True,
+        description=(
+            "realtime: an agent behind (its next frame's sensors already came) finishes the "
+            "frame without the PGO, so it catches up instead of falling further behind; "
+            "counted as pgo_skipped. Lockstep never skips"
+        ),
+    )
     encoding: WireEncoding = Field(
         default=WireEncoding.COMPACT,
         description=(

@@ -13,6 +13,7 @@ import json
 import logging
 import queue
 import socket
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -107,6 +108,8 @@ class Bus:
         # loss injection or lateness check: what really crossed the link
         self.wire = Meter()
         self.inbox: queue.Queue[Inbound] = queue.Queue()
+        self._pending: dict[str, int] = {}  # topic -> samples queued in inbox, not yet got
+        self._pending_lock = threading.Lock()
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []
 
@@ -126,6 +129,8 @@ class Bus:
         def on_sample(sample: zenoh.Sample) -> None:
             key, payload = str(sample.key_expr), sample.payload.to_bytes()
             self.wire.rx(topic, key, len(payload))
+            with self._pending_lock:
+                self._pending[topic] = self._pending.get(topic, 0) + 1
             self.inbox.put(Inbound(key, topic, payload))
 
         self._handles.append(self.session.declare_subscriber(key_expr, on_sample))
@@ -145,9 +150,17 @@ class Bus:
 
     def get(self, timeout_s: float) -> Inbound | None:
         try:
-            return self.inbox.get(timeout=max(0.0, timeout_s))
+            item = self.inbox.get(timeout=max(0.0, timeout_s))
         except queue.Empty:
             return None
+        with self._pending_lock:
+            self._pending[item.topic] = max(0, self._pending.get(item.topic, 0) - 1)
+        return item
+
+    def pending(self, topic: str) -> int:
+        """Samples labelled ``topic`` received and not yet taken by :meth:`get`."""
+        with self._pending_lock:
+            return self._pending.get(topic, 0)
 
     def close(self) -> None:
         for h in reversed(self._handles):

@@ -112,3 +112,39 @@ def test_the_joint_prior_remembers_what_a_share_said_about_two_neighbours() -> N
             assert est.cov_joint is None
             out[joint] = float(est.cov[0, 3, 3] + est.cov[1, 3, 3])
     assert out[True] < 0.2 * out[False]
+
+
+def _seen_frame(n: int = 3) -> FrameInput:
+    """Drone 1 detected straight ahead, ranges to both."""
+    inp = _blind_frame(n)
+    return FrameInput(
+        dT_self=inp.dT_self,
+        dT_others=inp.dT_others,
+        fresh=inp.fresh,
+        ranges_m=np.array([np.nan, 3.0, 4.0]),
+        bearings=np.array([[1.0, 0.0, 0.0]]),
+    )
+
+
+@pytest.mark.parametrize("joint", [True, False])
+def test_a_frame_without_its_pgo_is_the_pgo_off_frame(joint: bool) -> None:
+    """update(optimize=False) (an agent behind in realtime) gives what an estimator with
+    the PGO off gives: the matches replace their priors, and the observer's own noise,
+    left to the ego variable at predict, is added back."""
+    n = 3
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[1, :3, 3], T[2, :3, 3] = [3.0, 0.0, 0.0], [0.0, 4.0, 0.0]
+    out = []
+    for pgo in (True, False):
+        cfg = EstimatorConfig(n_drones=n, self_id=0, joint_prior=joint, pgo_enabled=pgo)
+        est = LocalEstimator(cfg, SimpleMatcher(0.99), T, np.full(n, 1.0), np.full(n, 1e-4))
+        est.predict(_seen_frame())
+        out.append(est.update((), optimize=False))
+        assert est._ego_on == pgo
+        if pgo:
+            skipped = (est.T.copy(), est.cov.copy())
+        else:
+            off = (est.T.copy(), est.cov.copy())
+    np.testing.assert_allclose(skipped[0], off[0], atol=1e-12)
+    np.testing.assert_allclose(skipped[1], off[1], rtol=1e-9, atol=1e-12)
+    assert out[0].assignment[1] == 0  # the match is kept

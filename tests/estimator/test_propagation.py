@@ -12,6 +12,7 @@ from estimator.propagation import (
     block_diagonal,
     bound_joint_covariance,
     diagonal_blocks,
+    observer_noise,
     propagate_covariance,
     propagate_joint_covariance,
 )
@@ -67,3 +68,13 @@ def test_bounding_a_joint_covariance_keeps_its_correlations() -> None:
     corr = C / np.sqrt(np.outer(np.diagonal(C), np.diagonal(C)))
     corr_b = B / np.sqrt(np.outer(np.diagonal(B), np.diagonal(B)))
     np.testing.assert_allclose(corr_b, corr, atol=1e-12)
+
+
+def test_observer_noise_is_what_include_observer_adds() -> None:
+    p = 4
+    T, Tn, dTi, dTj = _motion(p, seed=5)
+    a = np.random.default_rng(6).normal(size=(6 * p, 6 * p))
+    C, noise, fresh = a @ a.T, ProcessNoise(), np.zeros(p, bool)
+    with_obs = propagate_joint_covariance(C, T, Tn, dTi, dTj, noise, fresh, True)
+    without = propagate_joint_covariance(C, T, Tn, dTi, dTj, noise, fresh, False)
+    np.testing.assert_allclose(without + observer_noise(Tn, noise), with_obs, atol=1e-10)

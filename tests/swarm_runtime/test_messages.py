@@ -94,6 +94,7 @@ def _samples() -> list[Message]:
             dropped=5,
             late=1,
             deadline_misses=2,
+            pgo_skipped=3,
         ),
         PosesMsg(
             frame=8,
@@ -186,6 +187,7 @@ def _as_wire(msg: Message, encoding: WireEncoding = FLOAT32) -> Message:
             msg.dropped,
             msg.late,
             msg.deadline_misses,
+            msg.pgo_skipped,
         )
     return msg
 
@@ -376,7 +378,9 @@ def test_wrong_kind(kind: Any) -> None:
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda s: type(s).__name__)
 def test_wrong_field_counts(msg: Message, encoding: WireEncoding) -> None:
     f = _fields(msg, encoding)
-    for bad in (f[:-1], [*f, 0], f[:2]):
+    # one field short is the telemetry of agents before pgo_skipped, still accepted
+    short = f[:-2] if isinstance(msg, TelemetryMsg) else f[:-1]
+    for bad in (short, [*f, 0], f[:2]):
         with pytest.raises(MessageError, match="fields, expected"):
             decode(_pack(bad))
 
@@ -758,3 +762,22 @@ def test_fuzz_one_field_of_a_valid_message(data: st.DataObject) -> None:
     i = data.draw(st.integers(2, len(f) - 1))
     f[i] = data.draw(_values)
     _decode_or_message_error(_pack(f))
+
+
+def test_telemetry_of_older_agents_without_pgo_skipped_decodes() -> None:
+    """Recordings made before pgo_skipped carry 14 telemetry fields: they still decode."""
+    tel = m.TelemetryMsg(
+        frame=3,
+        drone=1,
+        t_est=np.zeros((2, 3)),
+        var=np.zeros(2),
+        assignment=np.array([-1, 0]),
+        latency_ms=1.0,
+        deadline_misses=4,
+        pgo_skipped=2,
+    )
+    fields = msgpack.unpackb(m.encode(tel), raw=False)
+    old = m.decode(msgpack.packb(fields[:14]))
+    assert isinstance(old, m.TelemetryMsg) and old.deadline_misses == 4 and old.pgo_skipped == 0
+    with pytest.raises(MessageError, match="expected 15"):
+        m.decode(msgpack.packb(fields[:13]))

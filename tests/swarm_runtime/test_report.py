@@ -293,3 +293,20 @@ def test_large_estimates_load_fast(tmp_path: Path) -> None:
     elapsed = time.perf_counter() - start
     assert table["frame"].shape == (n,)
     assert elapsed < 1.0, f"loading {n} rows took {elapsed:.2f} s"
+
+
+@pytest.mark.parametrize("with_skipped", [True, False], ids=["now", "older-recorder"])
+def test_reliability_reads_the_columns_the_recorder_wrote(
+    tmp_path: Path, with_skipped: bool
+) -> None:
+    """frames.csv of an older recorder has no pgo_skipped column: the other reliability
+    columns are still read."""
+    extra = ["dropped", "late", "deadline_misses"] + (["pgo_skipped"] if with_skipped else [])
+    rows = [[*r, 0, 1, 2 * r[1]] + ([r[0]] if with_skipped else []) for r in hand_frame_rows()]
+    run_dir = write_run(tmp_path / "r")
+    _write_csv(run_dir / "frames.csv", FRAMES_HEADER + extra, rows)
+    per_agent = build_report(run_dir).metrics["reliability"]["per_agent"]
+    assert per_agent["1"]["deadline_misses"] == 2 and per_agent["0"]["late"] == 1
+    assert ("pgo_skipped" in per_agent["1"]) == with_skipped
+    if with_skipped:
+        assert per_agent["1"]["pgo_skipped"] == 2
