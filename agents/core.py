@@ -52,6 +52,7 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
             max_nfev=s.pgo.max_nfev,
             tol=s.pgo.tolerance,
             solver=s.pgo.solver,
+            warm_steps=s.pgo.warm_steps,
         ),
     )
 

@@ -164,6 +164,14 @@ class PgoSettings(_Model):
         ),
     )
     max_nfev: Annotated[int, Field(ge=1, le=1000)] = 20
+    warm_steps: Annotated[int, Field(ge=0, le=20)] = Field(
+        default=3,
+        description=(
+            "robust Gauss-Newton steps before least_squares, each kept if it lowers the "
+            "cost; 0 starts at the prior (docs/performance.md: 3 saves scipy 1.7 of its "
+            "4.7 evaluations on 16-drone graphs, as close to the minimum)"
+        ),
+    )
     tolerance: Annotated[float, Field(gt=0.0, lt=1.0)] = Field(
         default=1e-3,
         description=(

@@ -159,6 +159,12 @@ class PgoConfig:
     method: scipy's "trf", "dogbox" or "lm" (no robust loss). solver: "preconditioned"
     (whitened coordinates, LSMR trust-region steps for trf/dogbox) or "exact" (the SVD
     trust-region solver in the original coordinates); see the module docstring.
+
+    warm_steps: robust Gauss-Newton steps taken before least_squares ("preconditioned"
+    only), each kept if it lowers the cost: the first from the whitening (one product),
+    the others in scipy's step model of the loss. 0 starts least_squares at x0. Measured
+    on 16-drone graphs (docs/performance.md): 3 takes scipy from 4.65 to 2.93
+    evaluations, 6.0 -> 4.9 ms a solve, equally close to the converged minimum.
     """
 
     huber_delta: float = 2.0
@@ -167,10 +173,13 @@ class PgoConfig:
     method: str = "trf"
     tol: float = 1e-8  # scipy's ftol = xtol = gtol
     solver: str = "preconditioned"
+    warm_steps: int = 3
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.huber_curvature < 1.0:
             raise ValueError(f"huber_curvature {self.huber_curvature} outside [0, 1)")
+        if self.warm_steps < 0:
+            raise ValueError(f"warm_steps {self.warm_steps} must be >= 0")
         if self.solver not in SOLVERS:
             raise ValueError(f"solver {self.solver!r} is not one of {SOLVERS}")
 

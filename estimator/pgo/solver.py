@@ -56,6 +56,8 @@ from estimator.pgo.factors import (
 from estimator.pgo.graph import ROBUST_METHODS, PgoConfig, PoseGraph, SolveResult
 from estimator.propagation import block_diagonal, diagonal_blocks
 
+EPS = float(np.finfo(float).eps)  # the floor scipy puts under a robust row scale
+
 
 def masked_huber(
     mask: np.ndarray, delta: float, curvature: float = 0.0
@@ -447,12 +449,23 @@ def _solve_whitened(
         return out
 
     # warm start: the robust Gauss-Newton step from x0 costs one matrix-vector product
-    # here (whitened, the information is the identity), and a whole iteration in scipy
+    # here (whitened, the information is the identity), and a whole iteration in scipy;
+    # then up to warm_steps - 1 robust Gauss-Newton steps in scipy's own step model, each
+    # kept only if it lowers the cost (a 96 x 96 solve each: cheaper than scipy's loop)
     y_start, cost_start = np.zeros(prob.n_x), cost0
-    y1 = -(M.T @ (Jw.T @ (w * r0)))
-    cost1, _ = _robust(fun(y1), huber)
-    if cost1 < cost0:
-        y_start, cost_start = y1, cost1
+    if config.warm_steps >= 1:
+        y1 = -(M.T @ (Jw.T @ (w * r0)))
+        r1 = fun(y1)
+        cost1, _ = _robust(r1, huber)
+        if cost1 < cost0:
+            y_start, cost_start = y1, cost1
+            for _ in range(config.warm_steps - 1):
+                y2 = y_start + _newton_step(r1, jac(y_start), huber)
+                r2 = fun(y2)
+                cost2, _ = _robust(r2, huber)
+                if not cost2 < cost_start:
+                    break
+                y_start, cost_start, r1 = y2, cost2, r2
     kwargs: dict[str, Any] = {}
     if config.method in ROBUST_METHODS:  # "lm" has no trust-region solver to choose
         # whitened, the step's least-squares problem is well conditioned: LSMR to 1e-4
@@ -494,6 +507,23 @@ def _irls_rows(J: np.ndarray, r: np.ndarray, mask: np.ndarray, config: PgoConfig
     if c and np.isfinite(d) and d > 0:
         J[mask & (r * r > d * d)] /= np.sqrt(1.0 - c)
     return J
+
+
+def _newton_step(
+    r: np.ndarray, J: np.ndarray, huber: Callable[[np.ndarray], np.ndarray] | None
+) -> np.ndarray:
+    """The Gauss-Newton step (n,) for residuals r (m,) with Jacobian J (m, n) under the
+    loss, in scipy's model of it: rows and residuals scaled as least_squares scales them
+    (sqrt(rho' + 2 rho'' z) and rho' / that, z = r^2). Zeros if the system is singular."""
+    if huber is not None:
+        rho = huber(r * r)
+        scale = np.sqrt(np.maximum(rho[1] + 2.0 * rho[2] * r * r, EPS))
+        J, r = scale[:, None] * J, rho[1] / scale * r
+    try:
+        step: np.ndarray = -np.linalg.solve(J.T @ J, J.T @ r)
+    except np.linalg.LinAlgError:
+        return np.zeros(J.shape[1])
+    return step
 
 
 def _robust(

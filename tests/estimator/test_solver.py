@@ -416,3 +416,23 @@ def test_a_correlated_joint_prior_changes_the_solution_and_both_solvers_agree() 
     assert pre.cov_joint is not None and exact.cov_joint is not None
     np.testing.assert_allclose(pre.cov_joint, exact.cov_joint, rtol=1e-4, atol=1e-9)
     assert np.abs(pre.t - solve(g, PgoConfig(**tight)).t).max() > 1e-3
+
+
+@pytest.mark.parametrize("huber", [2.0, float("inf")], ids=["huber", "linear"])
+def test_warm_steps_change_the_start_not_the_minimum_or_the_covariance(huber: float) -> None:
+    g = _rich_graph()
+    tight = {"huber_delta": huber, "tol": 1e-12, "max_nfev": 300}
+    ref = solve(g, PgoConfig(warm_steps=0, **tight))
+    for steps in (1, 3, 6):
+        warm = solve(g, PgoConfig(warm_steps=steps, **tight))
+        np.testing.assert_allclose(warm.t, ref.t, atol=2e-5)
+        assert warm.cost == pytest.approx(ref.cost, rel=1e-9)
+        assert warm.cov is not None and ref.cov is not None
+        np.testing.assert_allclose(warm.cov, ref.cov, rtol=1e-4, atol=1e-9)
+    # at the default tolerance: no more scipy evaluations than one warm step, as close
+    one = solve(g, PgoConfig(huber_delta=huber, tol=1e-3, warm_steps=1))
+    three = solve(g, PgoConfig(huber_delta=huber, tol=1e-3, warm_steps=3))
+    assert three.nfev <= one.nfev
+    assert np.abs(three.t - ref.t).max() <= max(np.abs(one.t - ref.t).max(), 1e-4)
+    with pytest.raises(ValueError, match="warm_steps"):
+        PgoConfig(warm_steps=-1)
