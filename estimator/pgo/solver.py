@@ -18,17 +18,20 @@ Two solver paths (``PgoConfig.solver``), both ``scipy.optimize.least_squares``:
   and makes the Jacobian in y nearly orthonormal, so the trust-region subproblem is solved
   by a few LSMR iterations ("trf", ``tr_solver="lsmr"``) instead of an SVD of the dense
   Jacobian at each step. The rows of J M are built block by block from the rows of M that
-  each factor touches (:meth:`_Problem.varying_times`). It starts from the robust
-  Gauss-Newton step at x0, which whitened is one matrix-vector product (warm start: one
-  scipy iteration less). The initial trust radius: scipy starts it at ``|y_start|`` in y
-  (``norm(x0 / x_scale)`` in its scaled units), so the length of the warm-start step;
+  each factor touches (:meth:`_Problem.varying_times`). It starts after up to
+  ``PgoConfig.warm_steps`` robust Gauss-Newton steps, each kept only if it lowers the
+  cost: the first at x0, which whitened is one matrix-vector product, the next ones in
+  scipy's own step model of the loss (:func:`_newton_step`, one n x n solve each), which
+  is cheaper than a scipy iteration. The initial trust radius: scipy starts it at
+  ``|y_start|`` in y (``norm(x0 / x_scale)`` in its scaled units), so the length of the
+  warm start;
   without one (y_start = 0) at ``x_scale``, twice ``sqrt(2 cost0)``, the length in y of a
   Gauss-Newton step that removes the whole cost, so the first step is not clipped.
 - ``"exact"``: least_squares in x with the exact trust-region solver (an SVD per step).
 
-Measured on 16-drone graphs (96 unknowns, about 440 residuals; benchmarks/pgo.py and
-docs/performance.md): 3.8 evaluations and about 4.5 ms per solve (preconditioned, allocator
-tuned as in the agents) against 16-20 ms (exact).
+Measured on 16-drone graphs (96 unknowns, about 415 residuals; benchmarks/pgo.py and
+docs/performance.md): 2.6 scipy evaluations after the warm steps and about 4.8 ms per
+solve (preconditioned, allocator tuned as in the agents) against 25 ms (exact).
 """
 
 from __future__ import annotations
