@@ -47,8 +47,13 @@ def _transition(
     F[:, :3, :3] = np.swapaxes(dT_j[:, :3, :3], 1, 2)
     F[:, 3:, 3:] = Ri_t
     F[:, 3:, :3] = -Ri_t @ T_prev[:, :3, :3] @ skew(dT_j[:, :3, 3])
-    G = np.concatenate([-np.swapaxes(T_new[:, :3, :3], 1, 2), skew(T_new[:, :3, 3])], axis=1)
-    return F, G
+    return F, _observer_rotation_jacobian(T_new)
+
+
+def _observer_rotation_jacobian(T_new: np.ndarray) -> np.ndarray:
+    """G (P, 6, 3): how the observer's rotation noise enters each neighbour's error at
+    T_new (P, 4, 4): dphi' -= R'^T m, dt' += skew(t') m."""
+    return np.concatenate([-np.swapaxes(T_new[:, :3, :3], 1, 2), skew(T_new[:, :3, 3])], axis=1)
 
 
 def propagate_covariance(
@@ -126,8 +131,7 @@ def observer_noise(T_new: np.ndarray, noise: ProcessNoise) -> np.ndarray:
     P neighbours at T_new (P, 4, 4): what :func:`propagate_joint_covariance` adds with
     include_observer. For a frame propagated without it (left to the PGO's ego variable)
     whose PGO then did not run."""
-    G = np.concatenate([-np.swapaxes(T_new[:, :3, :3], 1, 2), skew(T_new[:, :3, 3])], axis=1)
-    return _observer_noise(G, noise)
+    return _observer_noise(_observer_rotation_jacobian(T_new), noise)
 
 
 def _observer_noise(G: np.ndarray, noise: ProcessNoise) -> np.ndarray:

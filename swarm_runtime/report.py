@@ -146,11 +146,17 @@ def _slow_rows(path: Path, body: list[str], header: list[str], idx: list[int]) -
     return np.array(good, dtype=str).reshape(len(good), len(header))
 
 
-def read_table(path: Path, numeric: tuple[str, ...], text: tuple[str, ...] = ()) -> Table:
+def read_table(
+    path: Path,
+    numeric: tuple[str, ...],
+    text: tuple[str, ...] = (),
+    optional: tuple[str, ...] = (),
+) -> Table:
     """Read a CSV with a header into column arrays, dropping malformed rows.
 
-    numeric: columns returned as (rows,) float arrays; text: columns returned as str arrays.
-    Raises ReportError when the file is unreadable, empty or lacks a column.
+    numeric: columns returned as (rows,) float arrays; text: columns returned as str arrays;
+    optional: numeric columns returned only where the header has them (older writers).
+    Raises ReportError when the file is unreadable, empty or lacks a required column.
     """
     try:
         content = path.read_text(encoding="utf-8", errors="replace")
@@ -163,6 +169,7 @@ def read_table(path: Path, numeric: tuple[str, ...], text: tuple[str, ...] = ())
     missing = [c for c in numeric + text if c not in header]
     if missing:
         raise ReportError(f"{path}: missing columns {missing} (header: {header}).")
+    numeric = numeric + tuple(c for c in optional if c in header and c not in numeric)
     body = _body_lines(path, content, lines)
     idx = [header.index(c) for c in numeric]
     full = None if text else _fast_numeric(body, len(header))
@@ -177,13 +184,13 @@ def read_table(path: Path, numeric: tuple[str, ...], text: tuple[str, ...] = ())
 
 
 def _optional_table(
-    path: Path, numeric: tuple[str, ...], text: tuple[str, ...] = ()
+    path: Path, numeric: tuple[str, ...], text: tuple[str, ...] = (), optional: tuple[str, ...] = ()
 ) -> Table | None:
     if not path.is_file():
         logger.warning("%s: not found; its metrics are null", path)
         return None
     try:
-        return read_table(path, numeric, text)
+        return read_table(path, numeric, text, optional)
     except ReportError as exc:
         logger.warning("%s; its metrics are null", exc)
         return None
@@ -215,15 +222,7 @@ def load_run(run_dir: Path) -> RunData:
 def _frames_table(path: Path) -> Table | None:
     """frames.csv, with those of the reliability columns that the recorder wrote (older
     recorders wrote fewer or none)."""
-    if not path.is_file():
-        return _optional_table(path, FRAME_COLUMNS)
-    try:
-        with path.open(encoding="utf-8", errors="replace") as f:
-            header = {h.strip() for h in next(csv.reader([f.readline()]))}
-    except (OSError, StopIteration):
-        header = set()
-    extra = tuple(c for c in RELIABILITY_COLUMNS if c in header)
-    return _optional_table(path, FRAME_COLUMNS + extra)
+    return _optional_table(path, FRAME_COLUMNS, optional=RELIABILITY_COLUMNS)
 
 
 # --------------------------------------------------------------------------- metrics
