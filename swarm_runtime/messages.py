@@ -151,8 +151,9 @@ class TelemetryMsg:
     missing: int = 0  # neighbours whose odometry is stale (not heard for a while)
     dropped: int = 0  # cumulative messages dropped by injected faults on receipt
     late: int = 0  # cumulative neighbour messages that arrived after their frame
-    deadline_misses: int = 0  # cumulative frames cut short because the next one came
-    pgo_skipped: int = 0  # cumulative frames finished without the PGO, the agent behind
+    # cumulative realtime frames cut short by the next one, or finished over a period late
+    deadline_misses: int = 0
+    pgo_skipped: int = 0  # cumulative PGO frames finished without it, the agent behind
 
 
 @dataclass(frozen=True)
@@ -363,11 +364,11 @@ def _float(x: Any, name: str) -> float:
 def _array(b: Any, dtype: np.dtype, shape: tuple[int, ...], name: str) -> np.ndarray:
     if not isinstance(b, bytes):
         raise MessageError(f"{name} must be bytes")
-    n = int(np.prod(shape)) if shape else 1
+    n = math.prod(shape)
     if len(b) != n * dtype.itemsize:
         raise MessageError(f"{name}: {len(b)} bytes, expected {n * dtype.itemsize} for {shape}")
     a = np.frombuffer(b, dtype=dtype).reshape(shape)
-    if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+    if a.dtype.kind == "f" and not np.isfinite(a).all():
         raise MessageError(f"{name} holds non-finite numbers")
     return a
 

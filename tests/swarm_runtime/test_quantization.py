@@ -74,3 +74,21 @@ def test_masks_round_trip() -> None:
     assert qz.ids_of_mask(0).size == 0
     flags = np.array([True, False, False, True, True])
     np.testing.assert_array_equal(qz.flags_of_mask(qz.mask_of_flags(flags), 5), flags)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3, 4, 5, 16, 45])
+def test_byte_unpacking_equals_the_bit_layout(n: int) -> None:
+    """The byte arithmetic of ``_unpack`` reads the little-endian bit layout of ``_pack``."""
+    codes = np.random.default_rng(n).integers(0, 2**qz.LENGTH_BITS, n)
+    data = qz._pack(codes)
+    bits = np.unpackbits(np.frombuffer(data, np.uint8), bitorder="little")[: n * qz.LENGTH_BITS]
+    by_bits = bits.reshape(n, qz.LENGTH_BITS).astype(np.int64) @ (1 << np.arange(qz.LENGTH_BITS))
+    np.testing.assert_array_equal(qz._unpack(data, n), by_bits)
+    np.testing.assert_array_equal(qz._unpack(data, n), codes)
+
+
+def test_masks_of_every_width() -> None:
+    for k in (1, 8, 15, 16, 63, 64):
+        flags = np.random.default_rng(k).random(k) < 0.5
+        np.testing.assert_array_equal(qz.flags_of_mask(qz.mask_of_flags(flags), k), flags)
+    assert qz.ids_of_mask(2**64 - 1).tolist() == list(range(64))
