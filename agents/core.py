@@ -210,9 +210,17 @@ class AgentCore:
             ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
         )
 
+    def pgo_due(self) -> bool:
+        """Whether this frame is one of this drone's PGO frames: every
+        ``pgo.period_frames``-th, staggered by drone id so the swarm's solves spread
+        evenly over the frames."""
+        return (self.frame + self.drone) % self.scenario.pgo.period_frames == 0
+
     def estimate(self, optimize: bool = True) -> FrameOutput:
-        """Optimize the frame with whatever neighbours' poses of this frame arrived
-        (``optimize`` False: finish it without the PGO, see LocalEstimator.update)."""
+        """Optimize the frame with whatever neighbours' poses of this frame arrived, on the
+        PGO's frames (:meth:`pgo_due`); ``optimize`` False, or not due: finish it with the
+        Kalman update instead (LocalEstimator.update)."""
+        optimize = optimize and self.pgo_due()
         shares = tuple(
             Share(
                 src=p.drone,

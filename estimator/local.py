@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estimator.geometry import make_pose
+from estimator.kalman import kalman_update
 from estimator.matching.base import Matcher, MatchInput, MatchResult
 from estimator.pgo.graph import PgoConfig, PoseGraph, SolveResult
 from estimator.propagation import (
@@ -267,10 +268,13 @@ class LocalEstimator:
     def update(self, shares: tuple[Share, ...] = (), optimize: bool = True) -> FrameEstimate:
         """Optimize the frame predicted last with the neighbours' same-frame shares.
 
-        optimize: False finishes the frame without the PGO (an agent behind in realtime):
-        the front end's matches replace their priors, as with the PGO off, and the
-        observer's own odometry noise that the PGO's ego variable would have taken is
-        added to the covariance.
+        optimize: False finishes the frame without the PGO (the frames between
+        ``pgo.period_frames``, or an agent behind in realtime): the observer's own
+        odometry noise that the PGO's ego variable would have taken is added to the
+        covariance, then the frame's own matches and ranges are fused with the prior by
+        a Kalman update (:mod:`estimator.kalman`; measured offline on forest-16 with the
+        PGO every 2nd / 4th frame: RPE 0.165 / 0.505 m, against 0.296 / 1.095 m when the
+        matches replaced their priors, as with the PGO off).
         """
         fe, cfg = self._front, self.config
         if fe is None:
@@ -292,6 +296,12 @@ class LocalEstimator:
             T = make_pose(sol.R, sol.t)
             assert sol.cov is not None
             cov, joint = sol.cov, sol.cov_joint
+        elif cfg.use_observations and cfg.pgo_enabled:  # the PGO skipped: a Kalman update
+            T, joint_k = self._kalman(fe, joint if joint is not None else block_diagonal(cov))
+            if joint is not None:
+                joint = joint_k
+            else:
+                cov = diagonal_blocks(joint_k)
         elif cfg.use_observations:
             m = fe.match.matched
             T[m, :3, 3] = fe.match.position[m]
@@ -306,6 +316,25 @@ class LocalEstimator:
         else:
             self.cov = bound_covariance(0.5 * (cov + np.swapaxes(cov, 1, 2)), _LO, _HI)
         return self.estimate(fe.match)
+
+    def _kalman(self, fe: FrontEnd, joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The frame's own matches and ranges fused with ``joint`` (6P, 6P), the PGO's
+        variances (:func:`estimator.kalman.kalman_update`)."""
+        cfg, match = self.config, fe.match
+        m = np.flatnonzero(match.matched)
+        r = np.flatnonzero(np.isfinite(fe.ranges_m)) if cfg.use_ranges else np.zeros(0, int)
+        delta = cfg.pgo.huber_delta
+        return kalman_update(
+            fe.T_prior,
+            joint,
+            m,
+            match.position[m],
+            np.maximum(match.variance[m] * cfg.observation_var_scale, MIN_VAR_M2),
+            r,
+            fe.ranges_m[r],
+            max(cfg.uwb_sigma_m**2, MIN_VAR_M2),
+            huber_delta=delta if np.isfinite(delta) and delta > 0 else np.inf,
+        )
 
     def step(self, inp: FrameInput, shares: tuple[Share, ...] = ()) -> FrameEstimate:
         """:meth:`predict` then :meth:`update` (shares must be of this frame)."""

@@ -164,6 +164,14 @@ class PgoSettings(_Model):
         ),
     )
     max_nfev: Annotated[int, Field(ge=1, le=1000)] = 20
+    period_frames: Annotated[int, Field(ge=1, le=50)] = Field(
+        default=1,
+        description=(
+            "run the PGO every this many frames, drone i on the frames f with "
+            "(f + i) % period_frames == 0 (staggered); the other frames end with the front "
+            "end's estimate. 1: every frame"
+        ),
+    )
     warm_steps: Annotated[int, Field(ge=0, le=20)] = Field(
         default=3,
         description=(
@@ -277,8 +285,9 @@ class NetworkConfig(_Model):
     realtime_skip_pgo: bool = Field(
         default=True,
         description=(
-            "realtime: an agent behind (its next frame's sensors already came) finishes the "
-            "frame without the PGO, so it catches up instead of falling further behind; "
+            "realtime: an agent behind (its next frame's sensors already came, or its PGO "
+            "would end past 95% of the period) finishes the frame with the Kalman update "
+            "instead of the PGO, so it catches up instead of falling further behind; "
             "counted as pgo_skipped. Lockstep never skips"
         ),
     )

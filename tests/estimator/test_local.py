@@ -127,24 +127,45 @@ def _seen_frame(n: int = 3) -> FrameInput:
 
 
 @pytest.mark.parametrize("joint", [True, False])
-def test_a_frame_without_its_pgo_is_the_pgo_off_frame(joint: bool) -> None:
-    """update(optimize=False) (an agent behind in realtime) gives what an estimator with
-    the PGO off gives: the matches replace their priors, and the observer's own noise,
-    left to the ego variable at predict, is added back."""
+def test_a_frame_without_its_pgo_is_a_kalman_update_of_its_front_end(joint: bool) -> None:
+    """update(optimize=False) (the PGO's off-period frames, or an agent behind in
+    realtime) fuses the frame's own match and ranges with the prior, to which the
+    observer's own noise, left to the ego variable at predict, is added back; with the PGO
+    off the match replaces its prior instead."""
     n = 3
     T = np.tile(np.eye(4), (n, 1, 1))
     T[1, :3, 3], T[2, :3, 3] = [3.0, 0.0, 0.0], [0.0, 4.0, 0.0]
-    out = []
+    states = {}
     for pgo in (True, False):
         cfg = EstimatorConfig(n_drones=n, self_id=0, joint_prior=joint, pgo_enabled=pgo)
         est = LocalEstimator(cfg, SimpleMatcher(0.99), T, np.full(n, 1.0), np.full(n, 1e-4))
-        est.predict(_seen_frame())
-        out.append(est.update((), optimize=False))
+        fe = est.predict(_seen_frame())
+        out = est.update((), optimize=False)
         assert est._ego_on == pgo
-        if pgo:
-            skipped = (est.T.copy(), est.cov.copy())
-        else:
-            off = (est.T.copy(), est.cov.copy())
-    np.testing.assert_allclose(skipped[0], off[0], atol=1e-12)
-    np.testing.assert_allclose(skipped[1], off[1], rtol=1e-9, atol=1e-12)
-    assert out[0].assignment[1] == 0  # the match is kept
+        assert out.assignment[1] == 0  # the match is kept
+        states[pgo] = (fe, est.T.copy(), est.cov.copy())
+    fe, T_k, cov_k = states[True]
+    extra = local.observer_noise(fe.T_prior, EstimatorConfig(n, 0).noise)
+    if joint:
+        prior = fe.cov_joint + extra
+    else:  # the per-neighbour blocks only
+        prior = local.block_diagonal(fe.cov + local.diagonal_blocks(extra))
+    m = np.flatnonzero(fe.match.matched)
+    r = np.flatnonzero(np.isfinite(fe.ranges_m))
+    want_T, want_cov = local.kalman_update(
+        fe.T_prior,
+        prior,
+        m,
+        fe.match.position[m],
+        np.maximum(fe.match.variance[m], 1e-4),
+        r,
+        fe.ranges_m[r],
+        0.15**2,
+    )
+    np.testing.assert_allclose(T_k, want_T, atol=1e-12)
+    np.testing.assert_allclose(cov_k, local.diagonal_blocks(want_cov), rtol=1e-9, atol=1e-12)
+    # fused: below both the match's and the prior's variance, where the match replaced it
+    _, T_off, cov_off = states[False]
+    var_k, var_off = np.trace(cov_k[0, 3:, 3:]) / 3, np.trace(cov_off[0, 3:, 3:]) / 3
+    assert var_k < var_off and var_k < np.trace(fe.cov[0, 3:, 3:]) / 3
+    np.testing.assert_allclose(T_off[0, :3, 3], fe.match.position[0], atol=1e-12)
