@@ -12,6 +12,7 @@ packet loss is applied on receipt by a seeded draw per (link, topic, frame).
 
 from __future__ import annotations
 
+import gc
 import importlib
 import json
 import logging
@@ -44,8 +45,13 @@ from swarm_runtime.transport import Bus, Inbound, SessionConfig, open_session
 
 log = logging.getLogger(__name__)
 
-REALTIME_PVO_WAIT = 0.3  # fraction of the frame period waited for neighbours' PVO
-REALTIME_POSES_WAIT = 0.6  # fraction of the frame period waited for their poses
+# realtime: the neighbours' PVO and poses are waited for until these fractions of the
+# frame period after the frame's sensors arrived, so the PGO keeps the rest of the period
+REALTIME_PVO_WAIT = 0.3
+REALTIME_POSES_WAIT = 0.6
+REALTIME_PGO_END = 0.95  # a realtime PGO must be predicted to end by this fraction
+PGO_WALL_EMA = 0.3  # weight of the newest PGO wall time in the agent's prediction
+PGO_WALL_DECAY = 0.9  # each PGO skipped for time lowers the prediction: the agent retries
 STATE_PERIOD_FRAMES = 10  # full-state broadcast period (and on a neighbour's (re)join)
 REJOIN_WAIT_S = 3.0  # [s] a rejoining agent waits this long for a neighbour's state
 
@@ -86,6 +92,9 @@ class Agent:
         self._phase = "idle"  # idle -> pvo -> poses -> idle
         self._deadline = 0.0
         self._t_start = 0.0
+        self._t_arrived = 0.0  # when the current frame's sensors arrived [s, monotonic]
+        self._cut_short = False  # the current frame was ended by the next one's sensors
+        self._pgo_wall_s = 0.0  # predicted wall time of this agent's PGO [s]
         self.initialized = not rejoin
         self.states: dict[int, StateMsg] = {}
         self._send_state = False
@@ -94,9 +103,8 @@ class Agent:
     def declare(self) -> None:
         b, r = self.bus, self.run
         b.subscribe(keys.sensors(r, self.drone), keys.TOPIC_SENSORS)
-        b.subscribe(keys.swarm_all(r, keys.TOPIC_PVO), keys.TOPIC_PVO)
-        b.subscribe(keys.swarm_all(r, keys.TOPIC_POSES), keys.TOPIC_POSES)
-        b.subscribe(keys.swarm_all(r, keys.TOPIC_STATE), keys.TOPIC_STATE)
+        for topic in (keys.TOPIC_PVO, keys.TOPIC_POSES, keys.TOPIC_STATE):  # not our own
+            b.subscribe(keys.swarm_all(r, topic), topic, skip_key=keys.swarm(r, self.drone, topic))
         b.subscribe(keys.control(r), "control")
         b.watch_liveliness(keys.alive_all(r), self._on_liveliness)
         b.declare_token(keys.alive(r, self.drone))
@@ -136,7 +144,7 @@ class Agent:
         if item.topic == keys.TOPIC_SENSORS and isinstance(msg, SensorsMsg):
             self.bus.meter.rx(item.topic, item.key, len(item.payload))
             if msg.drone == self.drone:
-                self._start_frame(msg)
+                self._start_frame(msg, item.arrived or time.monotonic())
                 return
         elif item.topic == keys.TOPIC_STATE and isinstance(msg, StateMsg):
             if keys.drone_of(item.key) == msg.drone and msg.drone < self.sc.n_drones:
@@ -180,14 +188,17 @@ class Agent:
         else:
             self.core.neighbours.on_poses(msg)
 
-    def _start_frame(self, msg: SensorsMsg) -> None:
+    def _start_frame(self, msg: SensorsMsg, arrived: float) -> None:
+        """``arrived``: when the sensors reached this process [s, monotonic]."""
         if msg.frame <= self.core.frame:
             return
         if self._phase != "idle":  # a new frame before this one finished (realtime)
             self.stats.deadline_misses += 1
+            self._cut_short = True
         while self._phase != "idle":
             self._finish_phase(force=True, behind=True)
         self._t_start = time.perf_counter()
+        self._t_arrived = arrived
         if not self.initialized:
             self._initialize()
         pvo = self.core.on_sensors(msg)
@@ -197,7 +208,7 @@ class Agent:
             keys.TOPIC_PVO,
         )
         self._phase = "pvo"
-        self._deadline = time.monotonic() + self._wait_s(REALTIME_PVO_WAIT)
+        self._deadline = self._phase_deadline(REALTIME_PVO_WAIT)
         future, self._future = self._future, []
         for item in future:
             self._dispatch(item)
@@ -234,10 +245,13 @@ class Agent:
         self.bus.put(key, encode(self.core.state(), self.sc.network.encoding), keys.TOPIC_STATE)
         self._send_state = False
 
-    def _wait_s(self, realtime_fraction: float) -> float:
+    def _phase_deadline(self, realtime_fraction: float) -> float:
+        """When the current phase's wait for neighbours ends [s, monotonic]: lockstep
+        waits ``network.lockstep_timeout_s`` from now; realtime until
+        ``realtime_fraction`` of the period after the frame's sensors arrived."""
         if self.sc.mode == "lockstep":
-            return self.sc.network.lockstep_timeout_s
-        return realtime_fraction * self.sc.dt_s
+            return time.monotonic() + self.sc.network.lockstep_timeout_s
+        return self._t_arrived + realtime_fraction * self.sc.dt_s
 
     def _complete(self, topic: str) -> bool:
         got = self._arrived.get((topic, self.core.frame), set())
@@ -264,7 +278,7 @@ class Agent:
             key = keys.swarm(self.run, self.drone, keys.TOPIC_POSES)
             self.bus.put(key, encode(poses, self.sc.network.encoding), keys.TOPIC_POSES)
             self._phase = "poses"
-            self._deadline = time.monotonic() + self._wait_s(REALTIME_POSES_WAIT)
+            self._deadline = self._phase_deadline(REALTIME_POSES_WAIT)
             if force and self._complete(keys.TOPIC_POSES):
                 self._finish_phase()
             return
@@ -274,18 +288,34 @@ class Agent:
 
     def _skip_pgo(self, behind: bool) -> bool:
         """Realtime, with ``network.realtime_skip_pgo``: skip this frame's PGO when the
-        agent is behind, the next frame's sensors already here (or taken: ``behind``). An
-        agent that cannot keep up then catches up with front-end frames, instead of
-        queueing frames and estimating ever older ones (measured at 16 drones on 2 cores
-        without it: 6.7 frames/s of 10, and a frame's estimate 5 s old at p99)."""
+        agent is behind, the next frame's sensors already here (or taken: ``behind``), or
+        when the PGO, at its recent wall time, would end after ``REALTIME_PGO_END`` of the
+        period since the sensors arrived. The frame then ends with the Kalman update of
+        its own matches and ranges. An agent that cannot keep up thus catches up, instead
+        of queueing frames and estimating ever older ones (measured at 16 drones on 2
+        cores without it: 6.7 frames/s of 10, and a frame's estimate 5 s old at p99)."""
         if self.sc.mode != "realtime" or not self.sc.network.realtime_skip_pgo:
             return False
-        return behind or self.bus.pending(keys.TOPIC_SENSORS) > 0
+        if behind or self.bus.pending(keys.TOPIC_SENSORS) > 0:
+            return True
+        end = self._t_arrived + REALTIME_PGO_END * self.sc.dt_s
+        if self.core.pgo_due() and time.monotonic() + self._pgo_wall_s > end:
+            self._pgo_wall_s *= PGO_WALL_DECAY
+            return True
+        return False
 
     def _publish_estimate(self, optimize: bool = True) -> None:
-        if not optimize:
+        if not optimize and self.core.pgo_due():
             self.stats.pgo_skipped += 1
+        t0 = time.monotonic()
         est = self.core.estimate(optimize).estimate
+        if optimize and self.core.pgo_due():
+            a = PGO_WALL_EMA if self._pgo_wall_s > 0.0 else 1.0
+            self._pgo_wall_s += a * (time.monotonic() - t0 - self._pgo_wall_s)
+        realtime = self.sc.mode == "realtime"
+        if realtime and not self._cut_short and time.monotonic() > self._t_arrived + self.sc.dt_s:
+            self.stats.deadline_misses += 1  # finished, but more than a period late
+        self._cut_short = False
         frame = self.core.frame
         latency_ms = (time.perf_counter() - self._t_start) * 1e3
         self.stats.frames += 1
@@ -383,6 +413,9 @@ def run_agent(
     with open_session(session) as zs:
         bus = Bus(zs)
         agent = join(scenario, drone, bus, run_id, rejoin)
+        # the imports' objects (about 60,000) to the permanent generation: the collector
+        # then scans only what the flight allocates (a full collection was 20 ms)
+        gc.freeze()
         agent.stop = stop_requested
         try:
             agent.run_forever()

@@ -110,8 +110,11 @@ FIELDS: dict[type, dict[str, str]] = {
         "missing": "int, neighbours with stale odometry",
         "dropped": "int, messages dropped by injected faults (cumulative)",
         "late": "int, neighbour messages that came after their frame (cumulative)",
-        "deadline_misses": "int, frames cut short in realtime mode (cumulative)",
-        "pgo_skipped": "int, realtime frames finished without the PGO, behind (cumulative)",
+        "deadline_misses": (
+            "int, realtime frames cut short by the next one or finished more than a period "
+            "after their sensors arrived (cumulative)"
+        ),
+        "pgo_skipped": "int, realtime PGO frames finished without it, behind (cumulative)",
     },
 }
 

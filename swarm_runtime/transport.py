@@ -14,10 +14,11 @@ import logging
 import queue
 import socket
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import zenoh
 
@@ -84,13 +85,15 @@ def open_session(config: SessionConfig) -> Iterator[zenoh.Session]:
             log.warning("closing the Zenoh session failed: %s", err)
 
 
-@dataclass(frozen=True)
-class Inbound:
-    """One received sample: key, topic label given at subscription, raw payload."""
+class Inbound(NamedTuple):
+    """One received sample: key, topic label given at subscription, raw payload, and
+    when it reached this process [s, time.monotonic()]. (A tuple: built in Zenoh's
+    callback for every sample, 4 x cheaper than a frozen dataclass.)"""
 
     key: str
     topic: str
     payload: bytes
+    arrived: float = 0.0
 
 
 class Bus:
@@ -107,7 +110,7 @@ class Bus:
         # every sample that arrived, counted in Zenoh's callback before any validation,
         # loss injection or lateness check: what really crossed the link
         self.wire = Meter()
-        self.inbox: queue.Queue[Inbound] = queue.Queue()
+        self.inbox: queue.SimpleQueue[Inbound] = queue.SimpleQueue()  # C: 5 x less per sample
         self._pending: dict[str, int] = {}  # topic -> samples queued in inbox, not yet got
         self._pending_lock = threading.Lock()
         self._publishers: dict[str, Any] = {}
@@ -123,15 +126,21 @@ class Bus:
         if metered:
             self.meter.tx(topic, key, len(payload))
 
-    def subscribe(self, key_expr: str, topic: str) -> None:
-        """Queue every sample on ``key_expr`` as an :class:`Inbound` labelled ``topic``."""
+    def subscribe(self, key_expr: str, topic: str, skip_key: str | None = None) -> None:
+        """Queue every sample on ``key_expr`` as an :class:`Inbound` labelled ``topic``.
+
+        skip_key: a key whose samples are counted on :attr:`wire` and not queued (an
+        agent's own puts, which Zenoh also hands to the session's own subscribers).
+        """
 
         def on_sample(sample: zenoh.Sample) -> None:
             key, payload = str(sample.key_expr), sample.payload.to_bytes()
             self.wire.rx(topic, key, len(payload))
+            if key == skip_key:
+                return
             with self._pending_lock:
                 self._pending[topic] = self._pending.get(topic, 0) + 1
-            self.inbox.put(Inbound(key, topic, payload))
+            self.inbox.put(Inbound(key, topic, payload, time.monotonic()))
 
         self._handles.append(self.session.declare_subscriber(key_expr, on_sample))
 
@@ -150,7 +159,7 @@ class Bus:
 
     def get(self, timeout_s: float) -> Inbound | None:
         try:
-            item = self.inbox.get(timeout=max(0.0, timeout_s))
+            item = self.inbox.get(timeout=timeout_s) if timeout_s > 0 else self.inbox.get_nowait()
         except queue.Empty:
             return None
         with self._pending_lock:

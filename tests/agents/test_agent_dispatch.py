@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.agent import Agent
+from agents.agent import REALTIME_POSES_WAIT, REALTIME_PVO_WAIT, Agent
 from swarm_runtime import keys
 from swarm_runtime.messages import PvoMsg, SensorsMsg, decode, encode
 from swarm_runtime.metering import Meter
@@ -74,3 +74,60 @@ def test_the_pgo_is_skipped_only_behind_in_realtime(
     assert agent.stats.pgo_skipped == int(skipped)
     tel = [decode(p) for _, p, topic in agent.bus.puts if topic == "telemetry"]  # type: ignore[attr-defined]
     assert len(tel) == 1 and tel[0].pgo_skipped == int(skipped)  # type: ignore[union-attr]
+
+
+def _one_frame(agent: Agent, late_s: float = 0.0) -> None:
+    agent._dispatch(_sensors(agent.core.frame + 1))
+    agent._t_arrived -= late_s  # as if the sensors had arrived late_s earlier
+    agent._finish_phase(force=True)
+    agent._finish_phase(force=True)
+
+
+def test_a_pgo_predicted_to_end_past_the_period_is_skipped_and_the_prediction_decays() -> None:
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime"])
+    agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
+    _one_frame(agent)
+    assert agent.stats.pgo_skipped == 0 and agent._pgo_wall_s > 0.0  # measured
+    agent._pgo_wall_s = 10.0 * sc.dt_s  # predicted to take ten periods
+    _one_frame(agent)
+    assert agent.stats.pgo_skipped == 1
+    assert agent._pgo_wall_s == pytest.approx(9.0 * sc.dt_s)  # lowered, to retry later
+
+
+@pytest.mark.parametrize(("mode", "missed"), [("realtime", 1), ("lockstep", 0)])
+def test_a_frame_finished_more_than_a_period_late_is_a_deadline_miss(
+    mode: str, missed: int
+) -> None:
+    sc = load_scenario("scenarios/forest-8.yaml", [f"mode={mode}"])
+    agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
+    _one_frame(agent)
+    assert agent.stats.deadline_misses == 0
+    _one_frame(agent, late_s=2.0 * sc.dt_s)
+    assert agent.stats.deadline_misses == missed
+
+
+def test_realtime_waits_end_at_fractions_of_the_period_after_the_sensors_arrived() -> None:
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime"])
+    agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
+    agent._dispatch(_sensors(1)._replace(arrived=100.0))
+    assert agent._deadline == pytest.approx(100.0 + REALTIME_PVO_WAIT * sc.dt_s)
+    agent._finish_phase(force=True)  # the front end, however long it took
+    assert agent._deadline == pytest.approx(100.0 + REALTIME_POSES_WAIT * sc.dt_s)
+
+
+def test_pgo_frames_are_staggered_over_the_swarm() -> None:
+    """pgo.period_frames = 4: each drone's PGO every 4th frame, a quarter of the swarm's
+    solves on every frame; the other frames are not counted as skipped."""
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime", "pgo.period_frames=4"])
+    agents = [Agent(sc, i, _BusWithQueue(0), "r") for i in range(8)]  # type: ignore[arg-type]
+    for frame in range(1, 9):
+        due = []
+        for a in agents:
+            a._dispatch(_sensors(frame, a.drone))
+            due.append(a.core.pgo_due())
+            a._finish_phase(force=True)
+            a._finish_phase(force=True)
+        assert sum(due) == 2 and [i for i, d in enumerate(due) if d] == [
+            i for i in range(8) if (frame + i) % 4 == 0
+        ]
+    assert all(a.stats.pgo_skipped == 0 for a in agents)
