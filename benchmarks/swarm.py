@@ -13,10 +13,15 @@ launcher's children. Printed per size:
 
 - world fps: frames the world published per second (the scenario rate is 10 Hz, --rate);
 - agent fps: frames each agent finished per second, mean and slowest agent;
-- misses: agent-frames cut short because the next frame came (metrics.json
-  ``reliability``), as a share of all agent-frames;
-- pgo%: agent-frames that ran the PGO; the others were finished without it because the
-  agent was behind (``network.realtime_skip_pgo``, metrics.json ``pgo_skipped``);
+- miss%: the agents' own count of deadline misses (metrics.json ``reliability``): frames
+  cut short because the next frame came, or finished more than one period after their
+  sensors arrived, as a share of all agent-frames;
+- late%: the same seen from outside: agent-frames whose telemetry reached the benchmark
+  more than one period after the world published the frame, or never;
+- pgo%: of the agent-frames on which the PGO was due (every frame, or every
+  ``pgo.period_frames``-th), those that ran it; the others were finished without it
+  because the agent was behind (``network.realtime_skip_pgo``, metrics.json
+  ``pgo_skipped``);
 - lag p50 / p99: the world's publication of a frame to an agent's telemetry of it [ms];
 - CPU per agent before the first frame (start-up: imports, session, waiting) and during
   the flight [s], the flight's as a share of one core, peak RSS per agent (mean / max)
@@ -43,6 +48,7 @@ import yaml
 from swarm_runtime import keys
 from swarm_runtime.errors import LaunchError, MessageError
 from swarm_runtime.messages import TelemetryMsg, TruthMsg, decode
+from swarm_runtime.scenario import apply_overrides, scenario_from_dict
 from swarm_runtime.transport import Bus, SessionConfig, free_tcp_port, open_session
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
@@ -144,6 +150,17 @@ class Timeline:
         t = sorted(stamps.values())
         return (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else float("nan")
 
+    def late_share(self, n: int, period_s: float) -> float:
+        """Share of the agent-frames (every frame the world published, for each of the
+        ``n`` agents) whose telemetry came more than ``period_s`` after the world's frame,
+        or never."""
+        late = sum(
+            f not in self.telemetry.get(a, {}) or self.telemetry[a][f] - t > period_s
+            for f, t in self.truth.items()
+            for a in range(n)
+        )
+        return late / max(n * len(self.truth), 1)
+
     def lag_ms(self) -> np.ndarray:
         """(agent-frames,) time from the world's frame to the agent's telemetry [ms]."""
         lags = [
@@ -158,6 +175,8 @@ class Timeline:
 @dataclass
 class Result:
     n: int
+    rate_hz: float
+    pgo_period: int
     timeline: Timeline
     start: dict[str, ProcSample]
     end: dict[str, ProcSample]
@@ -178,11 +197,19 @@ def _connect(endpoint: str, deadline: float) -> SessionConfig:
             time.sleep(0.2)
 
 
-def run(n: int, duration_s: float, workdir: Path, rate_hz: float = RATE_HZ) -> Result:
-    """One realtime ``swarm run`` of ``n`` drones, observed from outside."""
+def run(
+    n: int,
+    duration_s: float,
+    workdir: Path,
+    rate_hz: float = RATE_HZ,
+    overrides: tuple[str, ...] = (),
+) -> Result:
+    """One realtime ``swarm run`` of ``n`` drones, observed from outside; ``overrides``
+    are ``key=value`` scenario settings, as ``swarm run --set`` takes them."""
     run_id, endpoint = f"bench{n}", f"tcp/127.0.0.1:{free_tcp_port()}"
     scn = workdir / f"swarm-{n}.yaml"
     raw = scenario(n, duration_s, run_id, endpoint, rate_hz)
+    raw = apply_overrides(raw, list(overrides), "benchmarks/swarm.py")
     scn.write_text(yaml.safe_dump(raw), encoding="utf-8")
     run_dir = workdir / f"run-{n}"
     frames = int(round(duration_s * rate_hz))
@@ -198,7 +225,8 @@ def run(n: int, duration_s: float, workdir: Path, rate_hz: float = RATE_HZ) -> R
     if proc.returncode != 0:
         raise SystemExit(f"swarm run of {n} drones failed (see {workdir}/launcher-{n}.log)")
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    return Result(n, timeline, start, end, flight, metrics)
+    period = int(scenario_from_dict(raw).pgo.period_frames)
+    return Result(n, rate_hz, period, timeline, start, end, flight, metrics)
 
 
 def _observe(
@@ -243,6 +271,7 @@ def report(r: Result) -> str:
     misses = sum(a["deadline_misses"] for a in per_agent.values())
     agent_frames = sum(a["frames"] for a in per_agent.values())
     skipped = sum(a.get("pgo_skipped", 0) for a in per_agent.values())
+    due = agent_frames / r.pgo_period
     lag = tl.lag_ms()
     p50, p99 = np.percentile(lag, [50, 99]) if lag.size else (np.nan, np.nan)
     starts = {k: v.cpu_s for k, v in r.start.items()}
@@ -259,7 +288,8 @@ def report(r: Result) -> str:
     return (
         f"{r.n:>6} {tl.fps(tl.truth):>5.1f} {np.mean(agent_fps):>5.1f} {min(agent_fps):>5.1f}"
         f" {100 * misses / max(agent_frames, 1):>6.1f}"
-        f" {100 * (1 - skipped / max(agent_frames, 1)):>5.0f} {p50:>6.0f} {p99:>6.0f}"
+        f" {100 * tl.late_share(r.n, 1.0 / r.rate_hz):>6.1f}"
+        f" {100 * (1 - skipped / max(due, 1)):>5.0f} {p50:>6.0f} {p99:>6.0f}"
         f" {init:>5.2f} {cpu.mean():>6.2f} {100 * cpu.mean() / r.flight_s:>5.0f}"
         f" {rss.mean():>5.0f} {rss.max():>5.0f} {proc('world')} {proc('launcher')}"
         f" {m['rpe_rmse_m']:>6.3f}"
@@ -267,7 +297,8 @@ def report(r: Result) -> str:
 
 
 HEADER = (
-    f"{'drones':>6} {'world':>5} {'agent':>5} {'min':>5} {'miss%':>6} {'pgo%':>5}"
+    f"{'drones':>6} {'world':>5} {'agent':>5} {'min':>5} {'miss%':>6} {'late%':>6}"
+    f" {'pgo%':>5}"
     f" {'lag50':>6} {'lag99':>6}"
     f" {'init':>5} {'cpu_s':>6} {'cpu%':>5} {'rss':>5} {'rssmx':>5} {'wcpu':>5} {'wrss':>5}"
     f" {'lcpu':>5} {'lrss':>5} {'rpe':>6}"
@@ -280,18 +311,25 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=6.0, help="seconds of flight per size")
     p.add_argument("--sizes", type=int, nargs="*", help="drone counts (default 4 8 16 32)")
     p.add_argument("--rate", type=float, default=RATE_HZ, help="scenario rate [Hz]")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a scenario setting for every size, as swarm run --set takes it (repeatable)",
+    )
     args = p.parse_args()
     sizes, duration = ((4,), 3.0) if args.quick else ((4, 8, 16, 32), args.duration)
     if args.sizes:
         sizes = tuple(args.sizes)
     print(
         f"realtime, {args.rate:g} Hz, {duration:g} s of flight; fps in frames/s, lag in ms,"
-        " RSS in MiB"
+        " RSS in MiB" + "".join(f"; {o}" for o in args.set)
     )
     print(HEADER)
     with tempfile.TemporaryDirectory(prefix="bench-swarm-") as tmp:
         for n in sizes:
-            print(report(run(n, duration, Path(tmp), args.rate)), flush=True)
+            print(report(run(n, duration, Path(tmp), args.rate, tuple(args.set))), flush=True)
 
 
 if __name__ == "__main__":
