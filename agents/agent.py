@@ -102,7 +102,7 @@ class Agent:
     # -- wiring -----------------------------------------------------------------------
     def declare(self) -> None:
         b, r = self.bus, self.run
-        b.subscribe(keys.sensors(r, self.drone), keys.TOPIC_SENSORS)
+        b.subscribe(keys.sensors(r, self.drone), keys.TOPIC_SENSORS, stamped=True)
         for topic in (keys.TOPIC_PVO, keys.TOPIC_POSES, keys.TOPIC_STATE):  # not our own
             b.subscribe(keys.swarm_all(r, topic), topic, skip_key=keys.swarm(r, self.drone, topic))
         b.subscribe(keys.control(r), "control")
