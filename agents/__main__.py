@@ -19,7 +19,7 @@ import logging
 import sys
 from pathlib import Path
 
-from agents.agent import run_agent
+from agents.agent import pin_to_cpu, run_agent
 from swarm_runtime.errors import LaunchError, ScenarioError
 from swarm_runtime.scenario import load_scenario
 from swarm_runtime.transport import SessionConfig
@@ -37,6 +37,11 @@ def add_agent_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run-id", required=True, help="key namespace of the run")
     p.add_argument("--log-level", default="WARNING")
     p.add_argument("--stats-out", help="write the agent's counters and byte totals (JSON) at exit")
+    p.add_argument(
+        "--cpu",
+        type=int,
+        help="pin the process (and the threads it starts) to this CPU, one of its allowed ones",
+    )
     p.add_argument(
         "--rejoin",
         action="store_true",
@@ -61,6 +66,11 @@ def agent_main(args: argparse.Namespace) -> int:
         name = args.identity or f"drone-{args.id}"
         options = tls_options(
             Path(args.tls_dir), name, listen=bool(args.listen), connect=bool(args.connect)
+        )
+    if args.cpu is not None and not pin_to_cpu(args.cpu):
+        print(
+            f"warning: --cpu {args.cpu} is not one this process may run on; not pinned",
+            file=sys.stderr,
         )
     session = SessionConfig(
         mode=args.mode, listen=tuple(args.listen), connect=tuple(args.connect), options=options

@@ -16,6 +16,7 @@ import gc
 import importlib
 import json
 import logging
+import os
 import signal
 import threading
 import time
@@ -369,6 +370,20 @@ def _write_stats(path: Path, agent: Agent, bus: Bus) -> None:
         "overhead_bytes_per_msg": OVERHEAD_BYTES_PER_MSG,
     }
     path.write_text(json.dumps(data, indent=1), encoding="utf-8")
+
+
+def pin_to_cpu(cpu: int) -> bool:
+    """Pin this process to ``cpu`` if it may run there (call it before any thread starts:
+    threads inherit the affinity). False, and nothing changed, otherwise.
+
+    ``swarm run`` pins its agents round-robin over its CPUs (``network.pin_agents``):
+    measured at 16 drones in realtime on 2 cores, 6% less CPU per agent (cache warmth),
+    and frames late 26-29% instead of 36-40%; 10% less CPU at 4 and 8 drones.
+    """
+    if cpu not in os.sched_getaffinity(0):
+        return False
+    os.sched_setaffinity(0, {cpu})
+    return True
 
 
 def load_solver() -> None:

@@ -85,6 +85,13 @@ def _spawn(name: str, argv: list[str], log_dir: Path) -> Child:
     return Child(name, proc, f)
 
 
+def agent_cpu(drone: int, allowed: set[int] | None = None) -> int:
+    """The CPU ``swarm run`` pins drone ``drone``'s agent to: round-robin over the CPUs
+    the launcher may use (``allowed``, default its own affinity)."""
+    cpus = sorted(os.sched_getaffinity(0) if allowed is None else allowed)
+    return cpus[drone % len(cpus)]
+
+
 def stop_children(children: list[Child], grace_s: float = GRACE_S) -> None:
     """Wait ``grace_s`` for every child, then SIGTERM, then SIGKILL; always reap."""
     deadline = time.monotonic() + grace_s
@@ -134,6 +141,8 @@ class _Supervisor:
         if again:
             self.restarts[str(i)] = n
         argv = [sys.executable, "-m", "agents", "--id", str(i), *self.common, *self.net[i]]
+        if self.sc.network.pin_agents:
+            argv += ["--cpu", str(agent_cpu(i))]
         if rejoin:
             argv.append("--rejoin")
         child = _spawn(name, argv, self.log_dir)

@@ -282,6 +282,14 @@ class NetworkConfig(_Model):
     )
     lockstep_timeout_s: PositiveFloat = 10.0
     start_timeout_s: PositiveFloat = 60.0
+    pin_agents: bool = Field(
+        default=True,
+        description=(
+            "swarm run pins each agent process to one CPU, round-robin over its own "
+            "(less CPU per agent: docs/performance.md); agents started by hand or by "
+            "docker/ are not pinned"
+        ),
+    )
     realtime_skip_pgo: bool = Field(
         default=True,
         description=(
