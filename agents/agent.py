@@ -376,9 +376,8 @@ def pin_to_cpu(cpu: int) -> bool:
     """Pin this process to ``cpu`` if it may run there (call it before any thread starts:
     threads inherit the affinity). False, and nothing changed, otherwise.
 
-    ``swarm run`` pins its agents round-robin over its CPUs (``network.pin_agents``):
-    measured at 16 drones in realtime on 2 cores, 6% less CPU per agent (cache warmth),
-    and frames late 26-29% instead of 36-40%; 10% less CPU at 4 and 8 drones.
+    ``swarm run`` pins its agents round-robin over its CPUs (``network.pin_agents``,
+    :func:`swarm_runtime.launch.pin_agents` has the measurements).
     """
     if cpu not in os.sched_getaffinity(0):
         return False

@@ -85,6 +85,20 @@ def _spawn(name: str, argv: list[str], log_dir: Path) -> Child:
     return Child(name, proc, f)
 
 
+PIN_MAX_AGENTS_PER_CPU = 8  # pin_agents "auto": measured on 2 cores, a gain up to 16 drones
+
+
+def pin_agents(setting: str, n_agents: int, allowed: set[int] | None = None) -> bool:
+    """Whether ``swarm run`` pins its agents (``network.pin_agents``). On 2 cores, pinned
+    against not: 4, 8 and 16 drones in realtime took 6-10% less CPU per agent, and 16
+    drones 26-29% late frames instead of 36-40%; 32 drones had a lag p50 of 1.5-2.3 s
+    instead of 0.56-0.77 s (no core can take over the other's backlog)."""
+    if setting != "auto":
+        return setting == "always"
+    cpus = os.sched_getaffinity(0) if allowed is None else allowed
+    return n_agents <= PIN_MAX_AGENTS_PER_CPU * len(cpus)
+
+
 def agent_cpu(drone: int, allowed: set[int] | None = None) -> int:
     """The CPU ``swarm run`` pins drone ``drone``'s agent to: round-robin over the CPUs
     the launcher may use (``allowed``, default its own affinity)."""
@@ -141,7 +155,7 @@ class _Supervisor:
         if again:
             self.restarts[str(i)] = n
         argv = [sys.executable, "-m", "agents", "--id", str(i), *self.common, *self.net[i]]
-        if self.sc.network.pin_agents:
+        if pin_agents(self.sc.network.pin_agents, self.sc.n_drones):
             argv += ["--cpu", str(agent_cpu(i))]
         if rejoin:
             argv.append("--rejoin")

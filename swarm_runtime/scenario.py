@@ -282,12 +282,13 @@ class NetworkConfig(_Model):
     )
     lockstep_timeout_s: PositiveFloat = 10.0
     start_timeout_s: PositiveFloat = 60.0
-    pin_agents: bool = Field(
-        default=True,
+    pin_agents: Literal["auto", "always", "never"] = Field(
+        default="auto",
         description=(
-            "swarm run pins each agent process to one CPU, round-robin over its own "
-            "(less CPU per agent: docs/performance.md); agents started by hand or by "
-            "docker/ are not pinned"
+            "swarm run pins each agent process to one CPU, round-robin over its own: "
+            "always, never, or auto = when there are at most 8 agents per CPU (measured on "
+            "2 cores: less CPU and fewer late frames up to 16 drones, more lag at 32; "
+            "docs/performance.md). Agents started by hand or by docker/ are not pinned"
         ),
     )
     realtime_skip_pgo: bool = Field(

@@ -7,12 +7,17 @@ import subprocess
 import sys
 
 from agents.agent import pin_to_cpu
-from swarm_runtime.launch import agent_cpu
+from swarm_runtime.launch import agent_cpu, pin_agents
 
 
 def test_agents_go_round_robin_over_the_allowed_cpus() -> None:
     assert [agent_cpu(i, {4, 1, 7}) for i in range(7)] == [1, 4, 7, 1, 4, 7, 1]
     assert agent_cpu(5) in os.sched_getaffinity(0)
+
+
+def test_auto_pins_up_to_8_agents_per_cpu() -> None:
+    assert pin_agents("auto", 16, {0, 1}) and not pin_agents("auto", 17, {0, 1})
+    assert pin_agents("always", 64, {0}) and not pin_agents("never", 1, {0, 1})
 
 
 def test_a_cpu_the_process_may_not_use_is_refused_and_nothing_changes() -> None:
