@@ -3,8 +3,10 @@
 Per frame: on the frame's sensors publish the PVO increment; when every live neighbour's
 PVO of the frame has arrived (or the wait ran out) propagate and match, and publish the
 front-end poses; when every live neighbour's poses of the frame have arrived (or the wait
-ran out) optimize and publish telemetry. Lockstep waits up to the scenario's
-``network.lockstep_timeout_s``; realtime waits a fraction of the frame period.
+ran out) optimize (or, on frames without a PGO, make the Kalman update) and publish
+telemetry. Lockstep waits up to the scenario's ``network.lockstep_timeout_s`` per phase;
+realtime waits until fixed fractions of the period after the router stamped the frame's
+sensors, and skips a PGO that would not end within the period.
 
 Every payload is decoded and validated; a malformed one is dropped and counted. Injected
 packet loss is applied on receipt by a seeded draw per (link, topic, frame).
