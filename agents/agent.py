@@ -308,15 +308,17 @@ class Agent:
         return False
 
     def _publish_estimate(self, optimize: bool = True) -> None:
-        if not optimize and self.core.pgo_due():
+        due = self.core.pgo_due()
+        if not optimize and due:
             self.stats.pgo_skipped += 1
         t0 = time.monotonic()
         est = self.core.estimate(optimize).estimate
-        if optimize and self.core.pgo_due():
+        now = time.monotonic()
+        if optimize and due:
             a = PGO_WALL_EMA if self._pgo_wall_s > 0.0 else 1.0
-            self._pgo_wall_s += a * (time.monotonic() - t0 - self._pgo_wall_s)
+            self._pgo_wall_s += a * (now - t0 - self._pgo_wall_s)
         realtime = self.sc.mode == "realtime"
-        if realtime and not self._cut_short and time.monotonic() > self._t_arrived + self.sc.dt_s:
+        if realtime and not self._cut_short and now > self._t_arrived + self.sc.dt_s:
             self.stats.deadline_misses += 1  # finished, but more than a period late
         self._cut_short = False
         frame = self.core.frame

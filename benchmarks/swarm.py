@@ -46,7 +46,7 @@ import numpy as np
 import yaml
 
 from swarm_runtime import keys
-from swarm_runtime.errors import LaunchError, MessageError
+from swarm_runtime.errors import LaunchError, MessageError, ScenarioError
 from swarm_runtime.messages import TelemetryMsg, TruthMsg, decode
 from swarm_runtime.scenario import apply_overrides, scenario_from_dict
 from swarm_runtime.transport import Bus, SessionConfig, free_tcp_port, open_session
@@ -209,7 +209,11 @@ def run(
     run_id, endpoint = f"bench{n}", f"tcp/127.0.0.1:{free_tcp_port()}"
     scn = workdir / f"swarm-{n}.yaml"
     raw = scenario(n, duration_s, run_id, endpoint, rate_hz)
-    raw = apply_overrides(raw, list(overrides), "benchmarks/swarm.py")
+    try:  # a bad --set stops here, before any process starts
+        raw = apply_overrides(raw, list(overrides), "benchmarks/swarm.py")
+        period = scenario_from_dict(raw, "benchmarks/swarm.py --set").pgo.period_frames
+    except ScenarioError as err:
+        raise SystemExit(f"error: {err}") from None
     scn.write_text(yaml.safe_dump(raw), encoding="utf-8")
     run_dir = workdir / f"run-{n}"
     frames = int(round(duration_s * rate_hz))
@@ -225,7 +229,6 @@ def run(
     if proc.returncode != 0:
         raise SystemExit(f"swarm run of {n} drones failed (see {workdir}/launcher-{n}.log)")
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    period = int(scenario_from_dict(raw).pgo.period_frames)
     return Result(n, rate_hz, period, timeline, start, end, flight, metrics)
 
 

@@ -131,14 +131,13 @@ def mask_of_ids(ids: np.ndarray) -> int:
     """(K,) distinct ids in [0, 64) -> bit mask."""
     out = 0
     for j in np.asarray(ids).reshape(-1).tolist():  # Python ints: 10 x faster than numpy's
-        out |= 1 << int(j)
+        out |= 1 << j
     return out
 
 
 def ids_of_mask(mask: int) -> np.ndarray:
     """Bit mask -> (K,) int64 ids of the set bits, increasing."""
-    bits = np.unpackbits(np.frombuffer(mask.to_bytes(8, "little"), np.uint8), bitorder="little")
-    return np.flatnonzero(bits).astype(np.int64)
+    return np.flatnonzero(flags_of_mask(mask, 64)).astype(np.int64)
 
 
 def mask_of_flags(flags: np.ndarray) -> int:
