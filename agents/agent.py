@@ -27,6 +27,7 @@ from pathlib import Path
 from types import FrameType
 
 from agents.core import AgentCore
+from agents.rehearsal import rehearse
 from swarm_runtime import keys
 from swarm_runtime.allocator import tune_allocator
 from swarm_runtime.errors import MessageError
@@ -102,6 +103,11 @@ class Agent:
         self.states: dict[int, StateMsg] = {}
         self._send_state = False
 
+    def seed_pgo_wall(self, wall_s: float) -> None:
+        """Start the realtime skip's prediction of the PGO's wall time at ``wall_s`` [s]
+        (a rehearsal's), instead of at 0, which lets every first PGO run."""
+        self._pgo_wall_s = max(wall_s, 0.0)
+
     # -- wiring -----------------------------------------------------------------------
     def declare(self) -> None:
         b, r = self.bus, self.run
@@ -109,6 +115,9 @@ class Agent:
         for topic in (keys.TOPIC_PVO, keys.TOPIC_POSES, keys.TOPIC_STATE):  # not our own
             b.subscribe(keys.swarm_all(r, topic), topic, skip_key=keys.swarm(r, self.drone, topic))
         b.subscribe(keys.control(r), "control")
+        for topic in (keys.TOPIC_PVO, keys.TOPIC_POSES, keys.TOPIC_STATE):
+            b.declare_publisher(keys.swarm(r, self.drone, topic))
+        b.declare_publisher(keys.telemetry(r, self.drone))
         b.watch_liveliness(keys.alive_all(r), self._on_liveliness)
         b.declare_token(keys.alive(r, self.drone))
 
@@ -402,9 +411,13 @@ def load_solver() -> None:
 
 
 def join(scenario: Scenario, drone: int, bus: Bus, run_id: str, rejoin: bool = False) -> Agent:
-    """Build the agent on an open bus, load the solver, declare the agent's keys (ready)."""
+    """Build the agent on an open bus, load the solver, rehearse one frame
+    (:mod:`agents.rehearsal`: the first calls' costs are paid before the flight, and the
+    PGO's wall time seeds the realtime skip's prediction), declare the agent's keys
+    (ready)."""
     agent = Agent(scenario, drone, bus, run_id, rejoin=rejoin)
     load_solver()
+    rehearse(scenario, drone, agent.core.estimator.matcher)
     agent.declare()
     return agent
 

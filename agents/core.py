@@ -102,13 +102,22 @@ class AgentCore:
     publish), then, once their poses of the frame arrived, :meth:`estimate`.
     """
 
-    def __init__(self, scenario: Scenario, drone: int, pgo: bool | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        drone: int,
+        pgo: bool | None = None,
+        matcher: Matcher | None = None,
+    ) -> None:
+        """matcher: the scenario's matcher, if one is built already (matchers keep no
+        state between frames, so cores may share one); else it is built here."""
         self.scenario = scenario
         self.drone = drone
         self.neighbours = NeighbourTable(scenario.n_drones, drone)
         T, var_t, var_r = initial_state(scenario, drone)
         config = estimator_config(scenario, drone, pgo)
-        self.estimator = LocalEstimator(config, make_matcher(scenario), T, var_t, var_r)
+        matcher = make_matcher(scenario) if matcher is None else matcher
+        self.estimator = LocalEstimator(config, matcher, T, var_t, var_r)
         self.sensors: SensorsMsg | None = None
         self._realign = False
 

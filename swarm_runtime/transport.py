@@ -130,12 +130,17 @@ class Bus:
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []
 
-    def put(self, key: str, payload: bytes, topic: str, metered: bool = True) -> None:
+    def declare_publisher(self, key: str) -> Any:
+        """The publisher of ``key``, declared on first use. Declaring the keys a process
+        will put on before its first put keeps the declaration out of the first frame."""
         pub = self._publishers.get(key)
         if pub is None:
             pub = self.session.declare_publisher(key)
             self._publishers[key] = pub
-        pub.put(payload)
+        return pub
+
+    def put(self, key: str, payload: bytes, topic: str, metered: bool = True) -> None:
+        self.declare_publisher(key).put(payload)
         self.wire.tx(topic, key, len(payload))
         if metered:
             self.meter.tx(topic, key, len(payload))

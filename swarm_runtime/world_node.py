@@ -120,9 +120,12 @@ def run_world(
             bus.subscribe(keys.telemetry_all(run_id), "telemetry")
             late = {j.drone for j in sc.faults.late_joins}
             wait_for_agents(live, n - len(late), sc.network.start_timeout_s)
+            bus.declare_publisher(keys.truth(run_id))
+            for drone in range(n):
+                bus.declare_publisher(keys.sensors(run_id, drone))
             time.sleep(START_SETTLE_S)
             done: dict[int, set[int]] = {}
-            t0 = time.monotonic()
+            t0 = 0.0  # the realtime clock starts when frame 0 is out, see below
             parent = ParentWatch()
             schedule = membership_schedule(sc)
             for ff in world_feed(sc) if frames is None else frames:
@@ -132,6 +135,10 @@ def run_world(
                 if parent.gone():
                     log.warning("world: the launcher is gone; stopping")
                     break
+                if k == 0 or t0 == 0.0:
+                    # frame 0 is computed only now (the forest, the first ray casts: tens
+                    # of ms); a clock started before it squeezed frames 0-2 together
+                    t0 = time.monotonic() - k * sc.dt_s
                 bus.put(keys.truth(run_id), encode(ff.truth), "truth", metered=False)
                 for msg in ff.sensors:
                     bus.put(keys.sensors(run_id, msg.drone), encode(msg), keys.TOPIC_SENSORS)

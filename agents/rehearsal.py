@@ -1,0 +1,72 @@
+"""A rehearsal frame: the agent's whole per-frame path once, on synthetic sensors, before
+the flight.
+
+A fresh process pays for its first frame far more than for the next ones: numpy's, scipy's
+and the matcher's first calls build caches and look up LAPACK routines. Measured in one
+process on the 16-drone forest of ``benchmarks/frame.py``: the first PGO solve took 20 ms
+with the solver's modules already imported, the next drones' first solves 9-12 ms, and a
+warm solve 5 ms. Paid on frame 0 by every agent at once, that made the first frames late
+(docs/performance.md). The rehearsal pays it before the agent declares itself ready, on a
+frame of the take-off plan that involves no ground truth, and then is thrown away.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from agents.core import AgentCore
+from estimator.matching import Matcher
+from swarm_runtime.messages import SensorsMsg
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.world.trajectory import planned_initial_poses
+
+
+def planned_sensors(scenario: Scenario, drone: int, frame: int = 0) -> SensorsMsg:
+    """The sensors ``drone`` would read at take-off if the plan were exact: no motion, the
+    planned ranges to every other drone and bearings to the nearest ones (as many as the
+    camera has slots). Synthetic: built from the take-off plan the agent knows."""
+    T_W = planned_initial_poses(scenario)
+    T = np.linalg.inv(T_W[drone])[None] @ T_W  # (N, 4, 4) T_i_j in drone's body frame
+    others = np.array([j for j in range(scenario.n_drones) if j != drone], dtype=np.int64)
+    t = T[others, :3, 3]
+    d = np.linalg.norm(t, axis=1)
+    seen = np.argsort(d)[: scenario.sensors.camera.slots]
+    bearings = t[seen] / np.maximum(d[seen], 1e-9)[:, None]
+    return SensorsMsg(
+        frame=frame,
+        time_s=frame * scenario.dt_s,
+        drone=drone,
+        pvo=np.zeros(6),
+        range_ids=others,
+        ranges_m=d,
+        bearings=bearings,
+    )
+
+
+def rehearse(
+    scenario: Scenario, drone: int, matcher: Matcher | None = None, frames: int = 1
+) -> float:
+    """Run ``frames`` synthetic frames through throwaway cores of ``drone`` and one
+    neighbour (so the neighbours' shares are in the graph), with the PGO; ``matcher``:
+    the agent's own (loading the learned one again costs 4-10 ms), else one is built.
+    Returns the last frame's estimate wall time [s] (the PGO once warm), 0.0 with one
+    drone."""
+    n = scenario.n_drones
+    if n < 2:
+        return 0.0
+    mate = (drone + 1) % n
+    cores = [AgentCore(scenario, j, matcher=matcher) for j in (drone, mate)]
+    wall = 0.0
+    for frame in range(frames):
+        pvos = [c.on_sensors(planned_sensors(scenario, c.drone, frame)) for c in cores]
+        for c, other in zip(cores, reversed(pvos), strict=True):
+            c.neighbours.on_pvo(other)
+        poses = [c.front_end() for c in cores]
+        for c, shared in zip(cores, reversed(poses), strict=True):
+            c.neighbours.on_poses(shared)
+        t0 = time.perf_counter()
+        cores[0].estimate()
+        wall = time.perf_counter() - t0
+    return wall
