@@ -27,6 +27,7 @@ from pathlib import Path
 from types import FrameType
 
 from agents.core import AgentCore
+from agents.pacing import PgoPacer
 from agents.rehearsal import rehearse
 from swarm_runtime import keys
 from swarm_runtime.allocator import tune_allocator
@@ -54,8 +55,6 @@ log = logging.getLogger(__name__)
 REALTIME_PVO_WAIT = 0.3
 REALTIME_POSES_WAIT = 0.6
 REALTIME_PGO_END = 0.95  # a realtime PGO must be predicted to end by this fraction
-PGO_WALL_EMA = 0.3  # weight of the newest PGO wall time in the agent's prediction
-PGO_WALL_DECAY = 0.9  # each PGO skipped for time lowers the prediction: the agent retries
 STATE_PERIOD_FRAMES = 10  # full-state broadcast period (and on a neighbour's (re)join)
 REJOIN_WAIT_S = 3.0  # [s] a rejoining agent waits this long for a neighbour's state
 
@@ -98,15 +97,10 @@ class Agent:
         self._t_start = 0.0
         self._t_arrived = 0.0  # when the current frame's sensors arrived [s, monotonic]
         self._cut_short = False  # the current frame was ended by the next one's sensors
-        self._pgo_wall_s = 0.0  # predicted wall time of this agent's PGO [s]
+        self.pacer = PgoPacer.start(scenario.pgo.period_frames)  # realtime PGO turns
         self.initialized = not rejoin
         self.states: dict[int, StateMsg] = {}
         self._send_state = False
-
-    def seed_pgo_wall(self, wall_s: float) -> None:
-        """Start the realtime skip's prediction of the PGO's wall time at ``wall_s`` [s]
-        (a rehearsal's), instead of at 0, which lets every first PGO run."""
-        self._pgo_wall_s = max(wall_s, 0.0)
 
     # -- wiring -----------------------------------------------------------------------
     def declare(self) -> None:
@@ -300,21 +294,28 @@ class Agent:
 
     def _skip_pgo(self, behind: bool) -> bool:
         """Realtime, with ``network.realtime_skip_pgo``: skip this frame's PGO when the
-        agent is behind, the next frame's sensors already here (or taken: ``behind``), or
-        when the PGO, at its recent wall time, would end after ``REALTIME_PGO_END`` of the
-        period since the sensors arrived. The frame then ends with the Kalman update of
-        its own matches and ranges. An agent that cannot keep up thus catches up, instead
-        of queueing frames and estimating ever older ones (measured at 16 drones on 2
-        cores without it: 6.7 frames/s of 10, and a frame's estimate 5 s old at p99)."""
-        if self.sc.mode != "realtime" or not self.sc.network.realtime_skip_pgo:
+        agent is behind, the next frame's sensors already here (or taken: ``behind``),
+        when the frame is not one of its PGO turns (:class:`agents.pacing.PgoPacer`), or
+        when the PGO, at its recent wall time, would end after ``REALTIME_PGO_END`` of
+        the period since the sensors arrived. The frame then ends with the Kalman update
+        of its own matches and ranges. An agent that cannot keep up thus catches up,
+        instead of queueing frames and estimating ever older ones (measured at 16 drones
+        on 2 cores without it: 6.7 frames/s of 10, and a frame's estimate 5 s old at
+        p99)."""
+        if not self._paced():
             return False
         if behind or self.bus.pending(keys.TOPIC_SENSORS) > 0:
             return True
-        end = self._t_arrived + REALTIME_PGO_END * self.sc.dt_s
-        if self.core.pgo_due() and time.monotonic() + self._pgo_wall_s > end:
-            self._pgo_wall_s *= PGO_WALL_DECAY
+        if not self.pacer.turn(self.core.frame, self.drone):
             return True
-        return False
+        return not self.pacer.fits(time.monotonic(), self._pgo_end())
+
+    def _paced(self) -> bool:
+        return self.sc.mode == "realtime" and self.sc.network.realtime_skip_pgo
+
+    def _pgo_end(self) -> float:
+        """By when a realtime PGO must end [s, monotonic]."""
+        return self._t_arrived + REALTIME_PGO_END * self.sc.dt_s
 
     def _publish_estimate(self, optimize: bool = True) -> None:
         due = self.core.pgo_due()
@@ -323,12 +324,14 @@ class Agent:
         t0 = time.monotonic()
         est = self.core.estimate(optimize).estimate
         now = time.monotonic()
-        if optimize and due:
-            a = PGO_WALL_EMA if self._pgo_wall_s > 0.0 else 1.0
-            self._pgo_wall_s += a * (now - t0 - self._pgo_wall_s)
-        realtime = self.sc.mode == "realtime"
-        if realtime and not self._cut_short and now > self._t_arrived + self.sc.dt_s:
+        ran = optimize and due
+        if ran:
+            self.pacer.ran(now - t0)
+        late = self._cut_short or now > self._t_arrived + self.sc.dt_s
+        if self.sc.mode == "realtime" and late and not self._cut_short:
             self.stats.deadline_misses += 1  # finished, but more than a period late
+        if self._paced():
+            self.pacer.after_frame(late, ran and now <= self._pgo_end())
         self._cut_short = False
         frame = self.core.frame
         latency_ms = (time.perf_counter() - self._t_start) * 1e3

@@ -219,17 +219,18 @@ class AgentCore:
             ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
         )
 
-    def pgo_due(self) -> bool:
-        """Whether this frame is one of this drone's PGO frames: every
-        ``pgo.period_frames``-th, staggered by drone id so the swarm's solves spread
-        evenly over the frames."""
-        return (self.frame + self.drone) % self.scenario.pgo.period_frames == 0
+    def pgo_due(self, stride: int | None = None) -> bool:
+        """Whether this frame is one of this drone's PGO frames: every ``stride``-th
+        (default ``pgo.period_frames``), staggered by drone id so the swarm's solves
+        spread evenly over the frames."""
+        k = self.scenario.pgo.period_frames if stride is None else stride
+        return (self.frame + self.drone) % k == 0
 
-    def estimate(self, optimize: bool = True) -> FrameOutput:
+    def estimate(self, optimize: bool = True, stride: int | None = None) -> FrameOutput:
         """Optimize the frame with whatever neighbours' poses of this frame arrived, on the
-        PGO's frames (:meth:`pgo_due`); ``optimize`` False, or not due: finish it with the
-        Kalman update instead (LocalEstimator.update)."""
-        optimize = optimize and self.pgo_due()
+        PGO's frames (:meth:`pgo_due` of ``stride``); ``optimize`` False, or not due:
+        finish it with the Kalman update instead (LocalEstimator.update)."""
+        optimize = optimize and self.pgo_due(stride)
         shares = tuple(
             Share(
                 src=p.drone,

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from agents.agent import REALTIME_POSES_WAIT, REALTIME_PVO_WAIT, Agent
+from agents.pacing import STRIDE_START
 from swarm_runtime import keys
 from swarm_runtime.messages import PvoMsg, SensorsMsg, decode, encode
 from swarm_runtime.metering import Meter
@@ -67,6 +68,7 @@ def test_the_pgo_is_skipped_only_behind_in_realtime(
     sets = [f"mode={mode}", f"network.realtime_skip_pgo={str(skip_on).lower()}"]
     sc = load_scenario("scenarios/forest-8.yaml", sets)
     agent = Agent(sc, 0, _BusWithQueue(pending), "r")  # type: ignore[arg-type]
+    agent.pacer.stride = 1  # every frame is a PGO turn
     agent._dispatch(_sensors(1))
     agent._finish_phase(force=True)  # pvo -> poses: the front end runs
     agent._finish_phase(force=True, behind=behind)  # poses -> idle: PGO or not
@@ -86,12 +88,40 @@ def _one_frame(agent: Agent, late_s: float = 0.0) -> None:
 def test_a_pgo_predicted_to_end_past_the_period_is_skipped_and_the_prediction_decays() -> None:
     sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime"])
     agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
+    agent.pacer.stride = 1  # every frame is a PGO turn
     _one_frame(agent)
-    assert agent.stats.pgo_skipped == 0 and agent._pgo_wall_s > 0.0  # measured
-    agent._pgo_wall_s = 10.0 * sc.dt_s  # predicted to take ten periods
+    assert agent.stats.pgo_skipped == 0 and agent.pacer.wall_s > 0.0  # measured
+    agent.pacer.wall_s = 10.0 * sc.dt_s  # predicted to take ten periods
     _one_frame(agent)
     assert agent.stats.pgo_skipped == 1
-    assert agent._pgo_wall_s == pytest.approx(9.0 * sc.dt_s)  # lowered, to retry later
+    assert agent.pacer.wall_s == pytest.approx(9.0 * sc.dt_s)  # lowered, to retry later
+    assert agent.pacer.stride == 2  # and the agent runs its PGO on fewer frames
+
+
+def test_a_late_frame_widens_the_stride_and_pgos_in_time_narrow_it() -> None:
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime"])
+    agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
+    assert agent.pacer.stride == STRIDE_START
+    _one_frame(agent, late_s=2.0 * sc.dt_s)  # frame 0, a PGO turn: already too late
+    assert agent.stats.deadline_misses == 1 and agent.stats.pgo_skipped == 1
+    assert agent.pacer.stride == STRIDE_START + 1
+    agent.stats.pgo_skipped = 0
+    ran = []
+    while agent.pacer.stride > 1 and agent.core.frame < 40:
+        before = agent.stats.pgo_skipped
+        _one_frame(agent)
+        ran.append(agent.stats.pgo_skipped == before)
+    assert agent.pacer.stride == 1  # narrowed one step per PGO that ended in time
+    assert sum(ran) == STRIDE_START  # 5 -> 4 -> 3 -> 2 -> 1
+    assert agent.stats.pgo_skipped == len(ran) - STRIDE_START  # the frames between turns
+
+
+def test_lockstep_runs_every_pgo_whatever_the_stride() -> None:
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=lockstep"])
+    agent = Agent(sc, 1, _BusWithQueue(0), "r")  # type: ignore[arg-type]
+    for _ in range(6):
+        _one_frame(agent, late_s=2.0 * sc.dt_s)
+    assert agent.stats.pgo_skipped == 0 and agent.pacer.stride == STRIDE_START
 
 
 @pytest.mark.parametrize(("mode", "missed"), [("realtime", 1), ("lockstep", 0)])

@@ -1,0 +1,78 @@
+"""When a realtime agent runs its PGO: its stride and its prediction of the PGO's wall time.
+
+On 2 cores, 16 agents cannot all run a PGO every frame at 10 Hz (docs/performance.md). An
+agent that skips the PGO finishes the frame with the Kalman update of its own matches and
+ranges. Which frames it skips decides how evenly the machine is loaded:
+
+- Each agent runs its PGO every ``stride``-th frame, staggered by drone id, so the
+  swarm's solves spread over the frames.
+- A late frame (finished more than a period after its sensors, or cut short by the next
+  frame's sensors), or one whose PGO was predicted to end too late, widens the stride by
+  one.
+- Each PGO that ends in time narrows it by one, down to the scenario's
+  ``pgo.period_frames``.
+- The first frames start at ``STRIDE_START``: every agent's first solves are cold (from
+  the take-off plan) and were all late together.
+
+Measured at 16 drones on the 2 cores, against skipping by the predicted wall time alone
+(where every agent retried its PGO on the same frames and they ran late together):
+late frames 6.2-6.7% against 25.5-28% (docs/performance.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+STRIDE_START = 4  # the stride of the first frames: the first, cold solves spread
+STRIDE_MAX = 16  # an agent short of time still runs its PGO every 16th frame
+PGO_WALL_EMA = 0.3  # weight of the newest PGO wall time in the prediction
+PGO_WALL_DECAY = 0.9  # each PGO skipped for time lowers the prediction: the agent retries
+
+
+@dataclass
+class PgoPacer:
+    """One realtime agent's PGO pacing.
+
+    period_frames: the scenario's ``pgo.period_frames``, the narrowest stride.
+    stride: the PGO runs on frames with (frame + drone) % stride == 0.
+    wall_s: predicted wall time of a PGO [s], 0 before the first one.
+    """
+
+    period_frames: int
+    stride: int
+    wall_s: float = 0.0
+    short: bool = False  # this frame's PGO was predicted to end too late
+
+    @classmethod
+    def start(cls, period_frames: int) -> PgoPacer:
+        return cls(period_frames, max(period_frames, STRIDE_START))
+
+    def turn(self, frame: int, drone: int) -> bool:
+        """Whether ``frame`` is one of ``drone``'s PGO frames at the current stride."""
+        return (frame + drone) % self.stride == 0
+
+    def fits(self, now: float, end: float) -> bool:
+        """Whether a PGO started at ``now`` is predicted to end by ``end`` [s, one clock].
+        If not, the prediction is lowered (so the agent retries) and the frame counts as
+        short of time in :meth:`after_frame`."""
+        if now + self.wall_s <= end:
+            return True
+        self.wall_s *= PGO_WALL_DECAY
+        self.short = True
+        return False
+
+    def ran(self, wall_s: float) -> None:
+        """A PGO took ``wall_s`` [s]: the first one sets the prediction, later ones move
+        it by ``PGO_WALL_EMA``."""
+        a = PGO_WALL_EMA if self.wall_s > 0.0 else 1.0
+        self.wall_s += a * (wall_s - self.wall_s)
+
+    def after_frame(self, late: bool, pgo_in_time: bool) -> None:
+        """A frame ended: widen the stride by one if it was ``late`` or its PGO was
+        predicted to end too late; else narrow it by one if it ran a PGO that ended in
+        time (``pgo_in_time``)."""
+        if late or self.short:
+            self.stride = min(self.stride + 1, STRIDE_MAX)
+        elif pgo_in_time:
+            self.stride = max(self.stride - 1, self.period_frames)
+        self.short = False

@@ -1,0 +1,54 @@
+"""A realtime agent's PGO pacing: turns, stride, wall-time prediction."""
+
+from __future__ import annotations
+
+import pytest
+
+from agents.pacing import PGO_WALL_DECAY, PGO_WALL_EMA, STRIDE_MAX, STRIDE_START, PgoPacer
+
+
+def test_the_first_frames_run_at_the_start_stride_and_never_below_the_period() -> None:
+    assert PgoPacer.start(1).stride == STRIDE_START
+    assert PgoPacer.start(STRIDE_START + 3).stride == STRIDE_START + 3
+    p = PgoPacer(period_frames=3, stride=4)
+    for _ in range(5):
+        p.after_frame(late=False, pgo_in_time=True)
+    assert p.stride == 3
+
+
+def test_turns_are_staggered_by_drone() -> None:
+    p = PgoPacer(period_frames=1, stride=4)
+    for frame in range(12):
+        turns = [d for d in range(8) if p.turn(frame, d)]
+        assert turns == [d for d in range(8) if (frame + d) % 4 == 0] and len(turns) == 2
+
+
+def test_late_frames_widen_up_to_the_cap_and_frames_without_a_pgo_change_nothing() -> None:
+    p = PgoPacer.start(1)
+    p.after_frame(late=False, pgo_in_time=False)
+    assert p.stride == STRIDE_START
+    for _ in range(3 * STRIDE_MAX):
+        p.after_frame(late=True, pgo_in_time=False)
+    assert p.stride == STRIDE_MAX
+    p.after_frame(late=True, pgo_in_time=True)  # a late frame never narrows
+    assert p.stride == STRIDE_MAX
+
+
+def test_the_wall_prediction_starts_at_the_first_pgo_then_follows_an_ema() -> None:
+    p = PgoPacer.start(1)
+    assert p.fits(now=0.0, end=0.0)  # nothing measured yet: any PGO fits
+    p.ran(0.020)
+    assert p.wall_s == pytest.approx(0.020)
+    p.ran(0.030)
+    assert p.wall_s == pytest.approx(0.020 + PGO_WALL_EMA * 0.010)
+
+
+def test_a_pgo_that_would_end_late_lowers_the_prediction_and_widens_the_stride() -> None:
+    p = PgoPacer(period_frames=1, stride=2, wall_s=0.05)
+    assert p.fits(now=1.0, end=1.06)
+    assert not p.fits(now=1.0, end=1.04)
+    assert p.wall_s == pytest.approx(0.05 * PGO_WALL_DECAY)
+    p.after_frame(late=True, pgo_in_time=False)  # short of time and late: one step
+    assert p.stride == 3 and not p.short
+    p.after_frame(late=False, pgo_in_time=True)
+    assert p.stride == 2
