@@ -54,9 +54,22 @@ log = logging.getLogger(__name__)
 # frame period after the frame's sensors arrived, so the PGO keeps the rest of the period
 REALTIME_PVO_WAIT = 0.3
 REALTIME_POSES_WAIT = 0.6
-REALTIME_PGO_END = 0.95  # a realtime PGO must be predicted to end by this fraction
+# a realtime PGO must be predicted to end by this fraction of the period; the rest is a
+# margin for the telemetry's way out and the prediction's error (measured at 16 drones:
+# 0.95 left 3-11% of the frames late, 0.85 0.1-2.3%, 0.8 1.2-2.5% and, with the initial
+# guess below, 0.2-0.9%; docs/performance.md)
+REALTIME_PGO_END = 0.8
+REALTIME_NARROW_END = 0.7  # a PGO that ended by this fraction narrows the agent's stride
+REALTIME_FIRST_PGO = 0.25  # until one is measured, a PGO is assumed to take this fraction
 STATE_PERIOD_FRAMES = 10  # full-state broadcast period (and on a neighbour's (re)join)
 REJOIN_WAIT_S = 3.0  # [s] a rejoining agent waits this long for a neighbour's state
+
+
+def state_due(frame: int, drone: int) -> bool:
+    """Whether ``drone`` broadcasts its full state after ``frame``: every
+    ``STATE_PERIOD_FRAMES``-th frame, staggered by drone id (measured at 16 drones on 2
+    cores: every agent's state on the same frames made those frames late together)."""
+    return (frame - drone) % STATE_PERIOD_FRAMES == 0
 
 
 @dataclass
@@ -97,7 +110,9 @@ class Agent:
         self._t_start = 0.0
         self._t_arrived = 0.0  # when the current frame's sensors arrived [s, monotonic]
         self._cut_short = False  # the current frame was ended by the next one's sensors
-        self.pacer = PgoPacer.start(scenario.pgo.period_frames)  # realtime PGO turns
+        # realtime PGO turns; the first PGOs are cold, and all agents' ran late together
+        # when nothing was assumed of them (0 s)
+        self.pacer = PgoPacer.start(scenario.pgo.period_frames, REALTIME_FIRST_PGO * scenario.dt_s)
         self.initialized = not rejoin
         self.states: dict[int, StateMsg] = {}
         self._send_state = False
@@ -331,7 +346,8 @@ class Agent:
         if self.sc.mode == "realtime" and late and not self._cut_short:
             self.stats.deadline_misses += 1  # finished, but more than a period late
         if self._paced():
-            self.pacer.after_frame(late, ran and now <= self._pgo_end())
+            in_time = now <= self._t_arrived + REALTIME_NARROW_END * self.sc.dt_s
+            self.pacer.after_frame(late, ran and in_time)
         self._cut_short = False
         frame = self.core.frame
         latency_ms = (time.perf_counter() - self._t_start) * 1e3
@@ -353,7 +369,7 @@ class Agent:
         )
         # metered under its own topic: not comm load, but it crosses the link
         self.bus.put(keys.telemetry(self.run, self.drone), encode(tel), "telemetry")
-        if frame % STATE_PERIOD_FRAMES == 0 or self._send_state:
+        if state_due(frame, self.drone) or self._send_state:
             self._publish_state()
         for k in [k for k in self._arrived if k[1] < frame]:
             del self._arrived[k]

@@ -49,7 +49,7 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
         pgo=PgoConfig(
             huber_delta=s.pgo.huber_delta,
             huber_curvature=s.pgo.huber_curvature,
-            max_nfev=s.pgo.max_nfev,
+            max_nfev=max_nfev(s),
             tol=s.pgo.tolerance,
             solver=s.pgo.solver,
             warm_steps=s.pgo.warm_steps,
@@ -58,6 +58,15 @@ def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) ->
 
 
 SIMPLE_MATCH_VAR_SCALE = 0.03  # see PgoSettings.observation_var_scale
+
+
+def max_nfev(scenario: Scenario) -> int:
+    """The PGO's cap on scipy evaluations: ``pgo.max_nfev``, and in realtime mode at most
+    ``pgo.realtime_max_nfev``."""
+    p = scenario.pgo
+    if scenario.mode == "realtime" and p.realtime_max_nfev is not None:
+        return min(p.max_nfev, p.realtime_max_nfev)
+    return p.max_nfev
 
 
 def observation_var_scale(scenario: Scenario) -> float:

@@ -15,8 +15,10 @@ ranges. Which frames it skips decides how evenly the machine is loaded:
   the take-off plan) and were all late together.
 
 Measured at 16 drones on the 2 cores, against skipping by the predicted wall time alone
-(where every agent retried its PGO on the same frames and they ran late together):
-late frames 6.2-6.7% against 25.5-28% (docs/performance.md).
+(where every agent retried its PGO on the same frames and they ran late together): late
+frames 6.0 and 5.3% against 30.2% twice, the stride alone; with the realtime PGO capped
+at 3 evaluations, the PGO to end by 80% of the period and the states staggered,
+0.2-0.5% (docs/performance.md has every run).
 """
 
 from __future__ import annotations
@@ -41,11 +43,14 @@ class PgoPacer:
     period_frames: int
     stride: int
     wall_s: float = 0.0
+    measured: bool = False  # wall_s is from this agent's PGOs, not the initial guess
     short: bool = False  # this frame's PGO was predicted to end too late
 
     @classmethod
-    def start(cls, period_frames: int) -> PgoPacer:
-        return cls(period_frames, max(period_frames, STRIDE_START))
+    def start(cls, period_frames: int, wall_s: float = 0.0) -> PgoPacer:
+        """The pacer of the first frames; ``wall_s``: the PGO's wall time [s] assumed
+        until the first one is measured."""
+        return cls(period_frames, max(period_frames, STRIDE_START), wall_s)
 
     def turn(self, frame: int, drone: int) -> bool:
         """Whether ``frame`` is one of ``drone``'s PGO frames at the current stride."""
@@ -64,8 +69,9 @@ class PgoPacer:
     def ran(self, wall_s: float) -> None:
         """A PGO took ``wall_s`` [s]: the first one sets the prediction, later ones move
         it by ``PGO_WALL_EMA``."""
-        a = PGO_WALL_EMA if self.wall_s > 0.0 else 1.0
+        a = PGO_WALL_EMA if self.measured else 1.0
         self.wall_s += a * (wall_s - self.wall_s)
+        self.measured = True
 
     def after_frame(self, late: bool, pgo_in_time: bool) -> None:
         """A frame ended: widen the stride by one if it was ``late`` or its PGO was

@@ -13,12 +13,21 @@ frame of the take-off plan that involves no ground truth, and then is thrown awa
 from __future__ import annotations
 
 import time
+from typing import TypeVar
 
 import numpy as np
 
 from agents.core import AgentCore
 from estimator.matching import Matcher
-from swarm_runtime.messages import SensorsMsg
+from swarm_runtime.messages import (
+    PosesMsg,
+    PvoMsg,
+    SensorsMsg,
+    StateMsg,
+    WireEncoding,
+    decode,
+    encode,
+)
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.world.trajectory import planned_initial_poses
 
@@ -58,15 +67,28 @@ def rehearse(
         return 0.0
     mate = (drone + 1) % n
     cores = [AgentCore(scenario, j, matcher=matcher) for j in (drone, mate)]
+    enc = scenario.network.encoding
     wall = 0.0
-    for frame in range(frames):
-        pvos = [c.on_sensors(planned_sensors(scenario, c.drone, frame)) for c in cores]
+    for frame in range(frames):  # every message through the wire format, as in flight
+        sensors = [_wire(planned_sensors(scenario, c.drone, frame), SensorsMsg) for c in cores]
+        pvos = [_wire(c.on_sensors(m), PvoMsg, enc) for c, m in zip(cores, sensors, strict=True)]
         for c, other in zip(cores, reversed(pvos), strict=True):
             c.neighbours.on_pvo(other)
-        poses = [c.front_end() for c in cores]
+        poses = [_wire(c.front_end(), PosesMsg, enc) for c in cores]
         for c, shared in zip(cores, reversed(poses), strict=True):
             c.neighbours.on_poses(shared)
         t0 = time.perf_counter()
         cores[0].estimate()
         wall = time.perf_counter() - t0
+        _wire(cores[0].state(), StateMsg, enc)
     return wall
+
+
+_M = TypeVar("_M", SensorsMsg, PvoMsg, PosesMsg, StateMsg)
+
+
+def _wire(msg: _M, kind: type[_M], encoding: WireEncoding | None = None) -> _M:
+    """``msg`` encoded and decoded again (``encoding``: the scenario's, else the default)."""
+    out = decode(encode(msg) if encoding is None else encode(msg, encoding), expect=kind)
+    assert isinstance(out, kind)
+    return out

@@ -39,7 +39,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from agents.agent import STATE_PERIOD_FRAMES  # noqa: E402
+from agents.agent import STATE_PERIOD_FRAMES, state_due  # noqa: E402
 from agents.core import AgentCore  # noqa: E402
 from estimator.metrics import rmse  # noqa: E402
 from swarm_runtime import keys  # noqa: E402
@@ -148,8 +148,8 @@ def run(n: int, frames: int, decoded: WireEncoding) -> Run:
             est = c.estimate().estimate.t_i_j
             others = np.arange(n) != c.drone
             out.errors.append(np.linalg.norm(est[others] - rel[c.drone, others], axis=1))
-        if wf.frame % STATE_PERIOD_FRAMES == 0:
-            for c in cores:
+        for c in cores:
+            if state_due(wf.frame, c.drone):
                 _send(out, c.state(), keys.TOPIC_STATE, c.drone, totals)
     for k, enc in enumerate(WireEncoding):
         state = out.topic_rate(enc, keys.TOPIC_STATE)

@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from agents.agent import STATE_PERIOD_FRAMES
+from agents.agent import state_due
 from agents.core import AgentCore
 from swarm_runtime import keys
 from swarm_runtime.allocator import tune_allocator
@@ -110,8 +110,8 @@ def run_offline(
             rec.on_telemetry(tel)
             if tap is not None:
                 tap.write(keys.telemetry(run_id, i), encode(tel), tel)
-        if frame % STATE_PERIOD_FRAMES == 0:
-            for i, core in enumerate(cores):
+        for i, core in enumerate(cores):
+            if state_due(frame, i):
                 state = core.state()
                 payload = encode(state, encoding)
                 key = keys.swarm(run_id, i, keys.TOPIC_STATE)

@@ -164,6 +164,18 @@ class PgoSettings(_Model):
         ),
     )
     max_nfev: Annotated[int, Field(ge=1, le=1000)] = 20
+    realtime_max_nfev: Annotated[int, Field(ge=1, le=1000)] | None = Field(
+        default=3,
+        description=(
+            "realtime mode: at most this many scipy evaluations per PGO (after the warm "
+            "steps), and never more than max_nfev; null: max_nfev. A realtime agent runs "
+            "its PGO on a fraction of the frames, so each solve starts farther from its "
+            "minimum (measured at 16 drones: 8-16 evaluations, against 2 with the PGO on "
+            "every frame); capped, the next solve goes on from the estimate. Offline "
+            "forest-16 with the PGO every 4th frame: RPE 0.525 m capped at 3, 0.505 m "
+            "uncapped (docs/performance.md)"
+        ),
+    )
     period_frames: Annotated[int, Field(ge=1, le=50)] = Field(
         default=1,
         description=(

@@ -79,7 +79,7 @@ def test_the_pgo_is_skipped_only_behind_in_realtime(
 
 
 def _one_frame(agent: Agent, late_s: float = 0.0) -> None:
-    agent._dispatch(_sensors(agent.core.frame + 1))
+    agent._dispatch(_sensors(agent.core.frame + 1, agent.drone))
     agent._t_arrived -= late_s  # as if the sensors had arrived late_s earlier
     agent._finish_phase(force=True)
     agent._finish_phase(force=True)
@@ -90,7 +90,7 @@ def test_a_pgo_predicted_to_end_past_the_period_is_skipped_and_the_prediction_de
     agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
     agent.pacer.stride = 1  # every frame is a PGO turn
     _one_frame(agent)
-    assert agent.stats.pgo_skipped == 0 and agent.pacer.wall_s > 0.0  # measured
+    assert agent.stats.pgo_skipped == 0 and agent.pacer.measured
     agent.pacer.wall_s = 10.0 * sc.dt_s  # predicted to take ten periods
     _one_frame(agent)
     assert agent.stats.pgo_skipped == 1
@@ -161,3 +161,17 @@ def test_pgo_frames_are_staggered_over_the_swarm() -> None:
             i for i in range(8) if (frame + i) % 4 == 0
         ]
     assert all(a.stats.pgo_skipped == 0 for a in agents)
+
+
+def test_full_states_are_broadcast_every_10th_frame_staggered_by_drone() -> None:
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=lockstep"])
+    for drone in (0, 3):
+        agent = Agent(sc, drone, _BusWithQueue(0), "r")  # type: ignore[arg-type]
+        frames = []
+        for _ in range(25):
+            _one_frame(agent)
+            puts = agent.bus.puts  # type: ignore[attr-defined]
+            if any(topic == keys.TOPIC_STATE for _, _, topic in puts):
+                frames.append(agent.core.frame)
+            puts.clear()
+        assert frames == [drone, drone + 10, drone + 20]

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.core import AgentCore, initial_state
+from agents.core import AgentCore, estimator_config, initial_state, max_nfev
 from agents.neighbours import NeighbourTable
 from swarm_runtime.messages import PosesMsg, PvoMsg, SensorsMsg
 from swarm_runtime.offline import run_offline
 from swarm_runtime.report import write_report
-from swarm_runtime.scenario import scenario_from_dict
+from swarm_runtime.scenario import load_scenario, scenario_from_dict
 
 
 def _scenario(**kw: object) -> object:
@@ -87,3 +87,16 @@ def test_recorder_rows_match_their_header(tmp_path: Path) -> None:
         lines = (tmp_path / "r" / name).read_text().splitlines()
         width = len(lines[0].split(","))
         assert len(lines) > 1 and all(len(x.split(",")) == width for x in lines[1:]), name
+
+
+def test_realtime_caps_the_pgo_evaluations_and_other_modes_do_not() -> None:
+    def cap(*sets: str) -> int:
+        sc = load_scenario("scenarios/forest-8.yaml", list(sets))
+        assert estimator_config(sc, 0).pgo.max_nfev == max_nfev(sc)
+        return max_nfev(sc)
+
+    assert cap("mode=lockstep") == 20
+    assert cap("mode=realtime") == 3
+    assert cap("mode=realtime", "pgo.realtime_max_nfev=7") == 7
+    assert cap("mode=realtime", "pgo.realtime_max_nfev=7", "pgo.max_nfev=5") == 5
+    assert cap("mode=realtime", "pgo.realtime_max_nfev=null") == 20

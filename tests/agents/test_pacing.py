@@ -35,10 +35,10 @@ def test_late_frames_widen_up_to_the_cap_and_frames_without_a_pgo_change_nothing
 
 
 def test_the_wall_prediction_starts_at_the_first_pgo_then_follows_an_ema() -> None:
-    p = PgoPacer.start(1)
-    assert p.fits(now=0.0, end=0.0)  # nothing measured yet: any PGO fits
+    p = PgoPacer.start(1, wall_s=0.025)  # a guess until the first PGO
+    assert not p.measured and p.fits(now=0.0, end=0.03) and not p.fits(now=0.0, end=0.02)
     p.ran(0.020)
-    assert p.wall_s == pytest.approx(0.020)
+    assert p.measured and p.wall_s == pytest.approx(0.020)  # the first one replaces it
     p.ran(0.030)
     assert p.wall_s == pytest.approx(0.020 + PGO_WALL_EMA * 0.010)
 

@@ -71,7 +71,8 @@ def test_mcap_reader_lists_channels_schemas_and_the_scenario(recorded: Path) -> 
         assert counts[by_topic[keys.truth("offline")]] == FRAMES
         assert counts[by_topic[keys.sensors("offline", 3)]] == FRAMES
         assert counts[by_topic[keys.swarm("offline", 3, keys.TOPIC_POSES)]] == FRAMES
-        assert counts[by_topic[keys.swarm("offline", 3, keys.TOPIC_STATE)]] == 2  # frames 0, 10
+        # states staggered, drone i's after frames i, i + 10, ...: drone 3's after frame 3
+        assert counts[by_topic[keys.swarm("offline", 3, keys.TOPIC_STATE)]] == 1
         assert len(summary.chunk_indexes) == FRAMES  # one chunk per frame
         for schema in summary.schemas.values():
             assert schema.encoding == SCHEMA_ENCODING
@@ -92,7 +93,8 @@ def test_every_payload_decodes_to_its_schema_kind(recorded: Path) -> None:
             assert message.log_time == round(msg.frame * 1e8)  # frame / 10 Hz [ns]
             assert keys.drone_of(channel.topic) in (None, getattr(msg, "drone", None))
             seen += 1
-    assert seen == FRAMES * (1 + 4 * 5) + 2 * 5
+    states = sum(len(range(i, FRAMES, 10)) for i in range(5))  # 2 + 2 + 1 + 1 + 1
+    assert seen == FRAMES * (1 + 4 * 5) + states
 
 
 def test_field_descriptions_name_every_message_field() -> None:
