@@ -121,11 +121,11 @@ class Agent:
     def declare(self) -> None:
         b, r = self.bus, self.run
         b.subscribe(keys.sensors(r, self.drone), keys.TOPIC_SENSORS, stamped=True)
-        for topic in (keys.TOPIC_PVO, keys.TOPIC_POSES, keys.TOPIC_STATE):  # not our own
-            b.subscribe(keys.swarm_all(r, topic), topic, skip_key=keys.swarm(r, self.drone, topic))
-        b.subscribe(keys.control(r), "control")
         for topic in (keys.TOPIC_PVO, keys.TOPIC_POSES, keys.TOPIC_STATE):
-            b.declare_publisher(keys.swarm(r, self.drone, topic))
+            own = keys.swarm(r, self.drone, topic)
+            b.subscribe(keys.swarm_all(r, topic), topic, skip_key=own)  # not our own
+            b.declare_publisher(own)  # before the flight, not on frame 0
+        b.subscribe(keys.control(r), "control")
         b.declare_publisher(keys.telemetry(r, self.drone))
         b.watch_liveliness(keys.alive_all(r), self._on_liveliness)
         b.declare_token(keys.alive(r, self.drone))
@@ -342,9 +342,10 @@ class Agent:
         ran = optimize and due
         if ran:
             self.pacer.ran(now - t0)
-        late = self._cut_short or now > self._t_arrived + self.sc.dt_s
-        if self.sc.mode == "realtime" and late and not self._cut_short:
+        overdue = now > self._t_arrived + self.sc.dt_s
+        if self.sc.mode == "realtime" and overdue and not self._cut_short:
             self.stats.deadline_misses += 1  # finished, but more than a period late
+        late = self._cut_short or overdue
         if self._paced():
             in_time = now <= self._t_arrived + REALTIME_NARROW_END * self.sc.dt_s
             self.pacer.after_frame(late, ran and in_time)
@@ -431,9 +432,8 @@ def load_solver() -> None:
 
 def join(scenario: Scenario, drone: int, bus: Bus, run_id: str, rejoin: bool = False) -> Agent:
     """Build the agent on an open bus, load the solver, rehearse one frame
-    (:mod:`agents.rehearsal`: the first calls' costs are paid before the flight, and the
-    PGO's wall time seeds the realtime skip's prediction), declare the agent's keys
-    (ready)."""
+    (:mod:`agents.rehearsal`: the first calls' costs are paid before the flight), declare
+    the agent's keys (ready)."""
     agent = Agent(scenario, drone, bus, run_id, rejoin=rejoin)
     load_solver()
     rehearse(scenario, drone, agent.core.estimator.matcher)

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.neighbours import NeighbourTable, pvo_to_pose
+from agents.pacing import staggered
 from estimator.geometry import pose_from_rotvec, rotvec_of, so3_exp
 from estimator.local import EstimatorConfig, FrameEstimate, FrameInput, LocalEstimator, Share
 from estimator.matching import Matcher, build_matcher, parse_matcher_spec
@@ -228,18 +229,17 @@ class AgentCore:
             ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
         )
 
-    def pgo_due(self, stride: int | None = None) -> bool:
-        """Whether this frame is one of this drone's PGO frames: every ``stride``-th
-        (default ``pgo.period_frames``), staggered by drone id so the swarm's solves
-        spread evenly over the frames."""
-        k = self.scenario.pgo.period_frames if stride is None else stride
-        return (self.frame + self.drone) % k == 0
+    def pgo_due(self) -> bool:
+        """Whether this frame is one of this drone's PGO frames: every
+        ``pgo.period_frames``-th, staggered by drone id so the swarm's solves spread
+        evenly over the frames."""
+        return staggered(self.frame, self.drone, self.scenario.pgo.period_frames)
 
-    def estimate(self, optimize: bool = True, stride: int | None = None) -> FrameOutput:
+    def estimate(self, optimize: bool = True) -> FrameOutput:
         """Optimize the frame with whatever neighbours' poses of this frame arrived, on the
-        PGO's frames (:meth:`pgo_due` of ``stride``); ``optimize`` False, or not due:
-        finish it with the Kalman update instead (LocalEstimator.update)."""
-        optimize = optimize and self.pgo_due(stride)
+        PGO's frames (:meth:`pgo_due`); ``optimize`` False, or not due: finish it with the
+        Kalman update instead (LocalEstimator.update)."""
+        optimize = optimize and self.pgo_due()
         shares = tuple(
             Share(
                 src=p.drone,

@@ -31,13 +31,20 @@ PGO_WALL_EMA = 0.3  # weight of the newest PGO wall time in the prediction
 PGO_WALL_DECAY = 0.9  # each PGO skipped for time lowers the prediction: the agent retries
 
 
+def staggered(frame: int, drone: int, every: int) -> bool:
+    """Whether ``frame`` is one of ``drone``'s turns when it acts every ``every``-th frame,
+    staggered by drone id so the swarm's turns spread evenly over the frames."""
+    return (frame + drone) % every == 0
+
+
 @dataclass
 class PgoPacer:
     """One realtime agent's PGO pacing.
 
     period_frames: the scenario's ``pgo.period_frames``, the narrowest stride.
     stride: the PGO runs on frames with (frame + drone) % stride == 0.
-    wall_s: predicted wall time of a PGO [s], 0 before the first one.
+    wall_s: predicted wall time of a PGO [s]; before the first one, the guess given to
+    :meth:`start`.
     """
 
     period_frames: int
@@ -54,7 +61,7 @@ class PgoPacer:
 
     def turn(self, frame: int, drone: int) -> bool:
         """Whether ``frame`` is one of ``drone``'s PGO frames at the current stride."""
-        return (frame + drone) % self.stride == 0
+        return staggered(frame, drone, self.stride)
 
     def fits(self, now: float, end: float) -> bool:
         """Whether a PGO started at ``now`` is predicted to end by ``end`` [s, one clock].

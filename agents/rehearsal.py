@@ -54,33 +54,28 @@ def planned_sensors(scenario: Scenario, drone: int, frame: int = 0) -> SensorsMs
     )
 
 
-def rehearse(
-    scenario: Scenario, drone: int, matcher: Matcher | None = None, frames: int = 1
-) -> float:
-    """Run ``frames`` synthetic frames through throwaway cores of ``drone`` and one
-    neighbour (so the neighbours' shares are in the graph), with the PGO; ``matcher``:
-    the agent's own (loading the learned one again costs 4-10 ms), else one is built.
-    Returns the last frame's estimate wall time [s] (the PGO once warm), 0.0 with one
+def rehearse(scenario: Scenario, drone: int, matcher: Matcher | None = None) -> float:
+    """Run one synthetic frame through throwaway cores of ``drone`` and one neighbour (so
+    the neighbours' shares are in the graph), with the PGO and every message through the
+    wire format, as in flight; ``matcher``: the agent's own (loading the learned one again
+    costs 4-10 ms), else one is built. Returns the estimate's wall time [s], 0.0 with one
     drone."""
     n = scenario.n_drones
     if n < 2:
         return 0.0
-    mate = (drone + 1) % n
-    cores = [AgentCore(scenario, j, matcher=matcher) for j in (drone, mate)]
+    cores = [AgentCore(scenario, j, matcher=matcher) for j in (drone, (drone + 1) % n)]
     enc = scenario.network.encoding
-    wall = 0.0
-    for frame in range(frames):  # every message through the wire format, as in flight
-        sensors = [_wire(planned_sensors(scenario, c.drone, frame), SensorsMsg) for c in cores]
-        pvos = [_wire(c.on_sensors(m), PvoMsg, enc) for c, m in zip(cores, sensors, strict=True)]
-        for c, other in zip(cores, reversed(pvos), strict=True):
-            c.neighbours.on_pvo(other)
-        poses = [_wire(c.front_end(), PosesMsg, enc) for c in cores]
-        for c, shared in zip(cores, reversed(poses), strict=True):
-            c.neighbours.on_poses(shared)
-        t0 = time.perf_counter()
-        cores[0].estimate()
-        wall = time.perf_counter() - t0
-        _wire(cores[0].state(), StateMsg, enc)
+    sensors = [_wire(planned_sensors(scenario, c.drone), SensorsMsg) for c in cores]
+    pvos = [_wire(c.on_sensors(m), PvoMsg, enc) for c, m in zip(cores, sensors, strict=True)]
+    for c, other in zip(cores, reversed(pvos), strict=True):
+        c.neighbours.on_pvo(other)
+    poses = [_wire(c.front_end(), PosesMsg, enc) for c in cores]
+    for c, shared in zip(cores, reversed(poses), strict=True):
+        c.neighbours.on_poses(shared)
+    t0 = time.perf_counter()
+    cores[0].estimate()
+    wall = time.perf_counter() - t0
+    _wire(cores[0].state(), StateMsg, enc)
     return wall
 
 

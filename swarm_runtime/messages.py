@@ -153,7 +153,8 @@ class TelemetryMsg:
     late: int = 0  # cumulative neighbour messages that arrived after their frame
     # cumulative realtime frames cut short by the next one, or finished over a period late
     deadline_misses: int = 0
-    pgo_skipped: int = 0  # cumulative PGO frames finished without it, the agent behind
+    # cumulative PGO frames finished without it: not the agent's turn, behind, short of time
+    pgo_skipped: int = 0
 
 
 @dataclass(frozen=True)

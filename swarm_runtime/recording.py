@@ -114,7 +114,10 @@ FIELDS: dict[type, dict[str, str]] = {
             "int, realtime frames cut short by the next one or finished more than a period "
             "after their sensors arrived (cumulative)"
         ),
-        "pgo_skipped": "int, realtime PGO frames finished without it, behind (cumulative)",
+        "pgo_skipped": (
+            "int, realtime PGO frames finished without it: not the agent's turn, behind, or "
+            "short of time (cumulative)"
+        ),
     },
 }
 

@@ -180,8 +180,8 @@ class PgoSettings(_Model):
         default=1,
         description=(
             "run the PGO every this many frames, drone i on the frames f with "
-            "(f + i) % period_frames == 0 (staggered); the other frames end with the front "
-            "end's estimate. 1: every frame"
+            "(f + i) % period_frames == 0 (staggered); the other frames end with the Kalman "
+            "update of the frame's own matches and ranges. 1: every frame"
         ),
     )
     warm_steps: Annotated[int, Field(ge=0, le=20)] = Field(
@@ -306,10 +306,12 @@ class NetworkConfig(_Model):
     realtime_skip_pgo: bool = Field(
         default=True,
         description=(
-            "realtime: an agent behind (its next frame's sensors already came, or its PGO "
-            "would end past 95% of the period) finishes the frame with the Kalman update "
-            "instead of the PGO, so it catches up instead of falling further behind; "
-            "counted as pgo_skipped. Lockstep never skips"
+            "realtime: an agent runs its PGO only on its turns (every stride-th frame, "
+            "staggered by drone id, the stride widened after a late frame and narrowed "
+            "after a PGO in time; agents/pacing.py), and skips it on a turn when its next "
+            "frame's sensors already came or its PGO would end past 80% of the period; "
+            "such frames end with the Kalman update and count as pgo_skipped. Lockstep "
+            "never skips"
         ),
     )
     encoding: WireEncoding = Field(

@@ -125,7 +125,7 @@ def run_world(
                 bus.declare_publisher(keys.sensors(run_id, drone))
             time.sleep(START_SETTLE_S)
             done: dict[int, set[int]] = {}
-            t0 = 0.0  # the realtime clock starts when frame 0 is out, see below
+            t0: float | None = None  # the realtime clock starts with the first frame out
             parent = ParentWatch()
             schedule = membership_schedule(sc)
             for ff in world_feed(sc) if frames is None else frames:
@@ -135,9 +135,9 @@ def run_world(
                 if parent.gone():
                     log.warning("world: the launcher is gone; stopping")
                     break
-                if k == 0 or t0 == 0.0:
-                    # frame 0 is computed only now (the forest, the first ray casts: tens
-                    # of ms); a clock started before it squeezed frames 0-2 together
+                if t0 is None:
+                    # the first frame is computed only now (the forest, the first ray
+                    # casts: tens of ms); a clock started before it squeezed frames 0-2
                     t0 = time.monotonic() - k * sc.dt_s
                 bus.put(keys.truth(run_id), encode(ff.truth), "truth", metered=False)
                 for msg in ff.sensors:
