@@ -2,6 +2,8 @@
 
     .venv/bin/python benchmarks/swarm.py            # 4, 8, 16, 32 drones, 6 s of flight each
     .venv/bin/python benchmarks/swarm.py --quick    # 4 drones, 3 s (CI)
+    .venv/bin/python benchmarks/swarm.py --sizes 32 --duration 3 --set mode=lockstep
+        # target 2's lockstep run: x_rt is the share of realtime it made
 
 Each size is one networked ``swarm run`` (router hosted by the launcher, one world and one
 agent process per drone, ``mode: realtime``) of the forest of benchmarks/frame.py. The
@@ -27,7 +29,14 @@ launcher's children. Printed per size:
   the flight [s], the flight's as a share of one core, peak RSS per agent (mean / max)
   [MiB]; the flight CPU and peak RSS of the world process and of the launcher (the Zenoh
   router plus the recorder);
-- RPE of the run (metrics.json).
+- RPE of the run (metrics.json);
+- x_rt: the world's frame rate as a share of the scenario rate (1 = realtime). In
+  lockstep the world waits for every agent's telemetry of a frame before the next, so
+  this is how fast the swarm can go (target 2's lockstep half: at least 0.5).
+
+The first line names the mode: ``realtime``, or ``lockstep`` with ``--set mode=lockstep``.
+In lockstep the agents count no deadline misses (miss% is 0), and late% still counts the
+agent-frames whose telemetry came more than one period after the world's frame.
 """
 
 from __future__ import annotations
@@ -295,7 +304,7 @@ def report(r: Result) -> str:
         f" {100 * (1 - skipped / max(due, 1)):>5.0f} {p50:>6.0f} {p99:>6.0f}"
         f" {init:>5.2f} {cpu.mean():>6.2f} {100 * cpu.mean() / r.flight_s:>5.0f}"
         f" {rss.mean():>5.0f} {rss.max():>5.0f} {proc('world')} {proc('launcher')}"
-        f" {m['rpe_rmse_m']:>6.3f}"
+        f" {m['rpe_rmse_m']:>6.3f} {tl.fps(tl.truth) / r.rate_hz:>5.3f}"
     )
 
 
@@ -304,8 +313,19 @@ HEADER = (
     f" {'pgo%':>5}"
     f" {'lag50':>6} {'lag99':>6}"
     f" {'init':>5} {'cpu_s':>6} {'cpu%':>5} {'rss':>5} {'rssmx':>5} {'wcpu':>5} {'wrss':>5}"
-    f" {'lcpu':>5} {'lrss':>5} {'rpe':>6}"
+    f" {'lcpu':>5} {'lrss':>5} {'rpe':>6} {'x_rt':>5}"
 )
+
+
+def mode_of(overrides: list[str]) -> str:
+    """The scenario mode the runs will have (``realtime`` unless ``--set mode=...``); a bad
+    ``--set`` stops here, before anything is printed or started."""
+    raw = scenario(4, 1.0, "mode", "tcp/127.0.0.1:7447")
+    try:
+        raw = apply_overrides(raw, overrides, "benchmarks/swarm.py")
+        return scenario_from_dict(raw, "benchmarks/swarm.py --set").mode
+    except ScenarioError as err:
+        raise SystemExit(f"error: {err}") from None
 
 
 def main() -> None:
@@ -325,8 +345,9 @@ def main() -> None:
     sizes, duration = ((4,), 3.0) if args.quick else ((4, 8, 16, 32), args.duration)
     if args.sizes:
         sizes = tuple(args.sizes)
+    mode = mode_of(args.set)
     print(
-        f"realtime, {args.rate:g} Hz, {duration:g} s of flight; fps in frames/s, lag in ms,"
+        f"{mode}, {args.rate:g} Hz, {duration:g} s of flight; fps in frames/s, lag in ms,"
         " RSS in MiB" + "".join(f"; {o}" for o in args.set)
     )
     print(HEADER)

@@ -62,13 +62,16 @@ def test_comm_benchmark_quick_sizes_every_encoding_and_matches_its_formula(
 @pytest.mark.slow
 @pytest.mark.multiprocess
 def test_swarm_benchmark_quick_observes_a_realtime_swarm() -> None:
-    rows = _bench(["benchmarks/swarm.py", "--quick"])
+    out = _run(["benchmarks/swarm.py", "--quick"])
+    assert out.startswith("realtime, 10 Hz")
+    rows = [x.split() for x in out.splitlines() if x.split() and x.split()[0].isdigit()]
     assert len(rows) == 1 and int(rows[0][0]) == 4
     cols = (1, 2, 4, 5, 6, 9, 10, 12)
     world_fps, agent_fps, miss, late, pgo, init_s, cpu_s, rss = (float(rows[0][i]) for i in cols)
     assert world_fps > 0 and agent_fps > 0 and init_s > 0 and cpu_s > 0 and rss > 10
     assert 0 <= miss <= 100 and 0 <= late <= 100  # the agents' count and the outside view
     assert 0 <= pgo <= 100  # share of the PGO frames that ran it
+    assert float(rows[0][-1]) == pytest.approx(world_fps / 10.0, abs=0.01)  # x_rt
 
 
 @pytest.mark.slow
