@@ -56,8 +56,7 @@ def kalman_update(
         tk = t[range_idx]
         dist = np.maximum(np.linalg.norm(tk, axis=1), 1e-6)
         rk = 3 * m + np.arange(k)
-        for c in range(3):
-            H[rk, 6 * range_idx + 3 + c] = tk[:, c] / dist
+        H[rk[:, None], 6 * range_idx[:, None] + 3 + np.arange(3)] = tk / dist[:, None]
         nu[3 * m :] = range_m - dist
         var[3 * m :] = range_var
     PHt = cov_joint @ H.T  # (6P, rows)

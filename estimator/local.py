@@ -323,7 +323,6 @@ class LocalEstimator:
         cfg, match = self.config, fe.match
         m = np.flatnonzero(match.matched)
         r = np.flatnonzero(np.isfinite(fe.ranges_m)) if cfg.use_ranges else np.zeros(0, int)
-        delta = cfg.pgo.huber_delta
         return kalman_update(
             fe.T_prior,
             joint,
@@ -333,7 +332,7 @@ class LocalEstimator:
             r,
             fe.ranges_m[r],
             max(cfg.uwb_sigma_m**2, MIN_VAR_M2),
-            huber_delta=delta if np.isfinite(delta) and delta > 0 else np.inf,
+            huber_delta=cfg.pgo.huber_delta if cfg.pgo.robust else np.inf,
         )
 
     def step(self, inp: FrameInput, shares: tuple[Share, ...] = ()) -> FrameEstimate:

@@ -136,7 +136,7 @@ def mask_of_ids(ids: np.ndarray) -> int:
 
 
 def ids_of_mask(mask: int) -> np.ndarray:
-    """Bit mask -> (K,) int64 ids of the set bits, increasing."""
+    """Bit mask (< 2**64) -> (K,) int64 ids of the set bits, increasing."""
     return np.flatnonzero(flags_of_mask(mask, 64)).astype(np.int64)
 
 

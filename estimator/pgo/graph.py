@@ -175,6 +175,11 @@ class PgoConfig:
     solver: str = "preconditioned"
     warm_steps: int = 3
 
+    @property
+    def robust(self) -> bool:
+        """Whether the Huber loss is on (a finite, positive ``huber_delta``)."""
+        return bool(np.isfinite(self.huber_delta) and self.huber_delta > 0)
+
     def __post_init__(self) -> None:
         if not 0.0 <= self.huber_curvature < 1.0:
             raise ValueError(f"huber_curvature {self.huber_curvature} outside [0, 1)")

@@ -379,7 +379,7 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
     x0 = np.concatenate([np.zeros((p, 3)), graph.prior_t], axis=1).ravel()
     if prob.ego:
         x0 = np.concatenate([x0, np.zeros(6)])
-    robust = np.isfinite(config.huber_delta) and config.huber_delta > 0
+    robust = config.robust
     if robust and config.method not in ROBUST_METHODS:
         raise ValueError(f"method {config.method!r} cannot use a robust loss; use trf or dogbox")
     huber = (
@@ -507,7 +507,7 @@ def _irls_rows(J: np.ndarray, r: np.ndarray, mask: np.ndarray, config: PgoConfig
     J is scaled in place; with curvature 0 it is returned as it is.
     """
     c, d = config.huber_curvature, config.huber_delta
-    if c and np.isfinite(d) and d > 0:
+    if c and config.robust:
         J[mask & (r * r > d * d)] /= np.sqrt(1.0 - c)
     return J
 
