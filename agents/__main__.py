@@ -6,13 +6,9 @@ The same thing ``swarm agent`` runs. Exit status: 0 done, 2 bad scenario or argu
 
 from __future__ import annotations
 
-import os
+from swarm_runtime.process import one_blas_thread
 
-# One BLAS thread per process, set before numpy loads: agents are one process per drone,
-# and multi-threaded BLAS across many processes on few cores was measured 3x slower
-# (16-drone PGO solve: 16 ms single-threaded vs 51 ms with default threads on 2 cores).
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+one_blas_thread()  # before numpy is imported (swarm_runtime.process)
 
 import argparse
 import logging
@@ -21,8 +17,8 @@ from pathlib import Path
 
 from agents.agent import pin_to_cpu, run_agent
 from swarm_runtime.errors import LaunchError, ScenarioError
+from swarm_runtime.net.transport import SessionConfig
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.transport import SessionConfig
 
 
 def add_agent_arguments(p: argparse.ArgumentParser) -> None:
@@ -61,7 +57,7 @@ def agent_main(args: argparse.Namespace) -> int:
         return 2
     options: dict[str, object] = {}
     if args.tls_dir:
-        from swarm_runtime.security import tls_options
+        from swarm_runtime.net.security import tls_options
 
         name = args.identity or f"drone-{args.id}"
         options = tls_options(

@@ -29,11 +29,14 @@ from types import FrameType
 from agents.core import AgentCore
 from agents.pacing import PgoPacer
 from agents.rehearsal import rehearse
-from swarm_runtime import keys
-from swarm_runtime.allocator import tune_allocator
 from swarm_runtime.errors import MessageError
-from swarm_runtime.faults import LossModel
-from swarm_runtime.messages import (
+from swarm_runtime.faults.links import LossModel
+from swarm_runtime.net.metering import OVERHEAD_BYTES_PER_MSG
+from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, open_session
+from swarm_runtime.process import ParentWatch, tune_allocator
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.messages import (
     ControlMsg,
     PosesMsg,
     PvoMsg,
@@ -43,10 +46,6 @@ from swarm_runtime.messages import (
     decode,
     encode,
 )
-from swarm_runtime.metering import OVERHEAD_BYTES_PER_MSG
-from swarm_runtime.scenario import Scenario
-from swarm_runtime.supervision import ParentWatch
-from swarm_runtime.transport import Bus, Inbound, SessionConfig, open_session
 
 log = logging.getLogger(__name__)
 
@@ -410,7 +409,7 @@ def pin_to_cpu(cpu: int) -> bool:
     threads inherit the affinity). False, and nothing changed, otherwise.
 
     ``swarm run`` pins its agents round-robin over its CPUs (``network.pin_agents``,
-    :func:`swarm_runtime.launch.pin_agents` has the measurements).
+    :func:`swarm_runtime.run.launch.pin_agents` has the measurements).
     """
     if cpu not in os.sched_getaffinity(0):
         return False

@@ -18,8 +18,8 @@ from estimator.matching import Matcher, build_matcher, parse_matcher_spec
 from estimator.pgo import PgoConfig
 from estimator.propagation import ProcessNoise
 from estimator.relocalize import align_rotation, level, rotate_view_by
-from swarm_runtime.messages import PosesMsg, PvoMsg, SensorsMsg, StateMsg
 from swarm_runtime.scenario import Scenario
+from swarm_runtime.wire.messages import PosesMsg, PvoMsg, SensorsMsg, StateMsg
 from swarm_runtime.world.trajectory import planned_initial_poses
 
 INIT_ROT_SIGMA_RAD = float(np.deg2rad(1.0))  # [rad] take-off plan heading uncertainty

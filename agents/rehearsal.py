@@ -19,7 +19,8 @@ import numpy as np
 
 from agents.core import AgentCore
 from estimator.matching import Matcher
-from swarm_runtime.messages import (
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.wire.messages import (
     PosesMsg,
     PvoMsg,
     SensorsMsg,
@@ -28,7 +29,6 @@ from swarm_runtime.messages import (
     decode,
     encode,
 )
-from swarm_runtime.scenario import Scenario
 from swarm_runtime.world.trajectory import planned_initial_poses
 
 

@@ -27,10 +27,9 @@ number of observed targets per poses message.
 
 from __future__ import annotations
 
-import os
+from swarm_runtime.process import one_blas_thread
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+one_blas_thread()  # before numpy is imported (swarm_runtime.process)
 
 import argparse  # noqa: E402
 import math  # noqa: E402
@@ -42,9 +41,11 @@ import numpy as np  # noqa: E402
 from agents.agent import STATE_PERIOD_FRAMES, state_due  # noqa: E402
 from agents.core import AgentCore  # noqa: E402
 from estimator.metrics import rmse  # noqa: E402
-from swarm_runtime import keys  # noqa: E402
-from swarm_runtime.feed import sensor_messages, truth_message  # noqa: E402
-from swarm_runtime.messages import (  # noqa: E402
+from swarm_runtime.net.metering import TX_OVERHEAD_BYTES_PER_MSG, wire_bytes  # noqa: E402
+from swarm_runtime.run.recorder import true_relative  # noqa: E402
+from swarm_runtime.scenario import Scenario, scenario_from_dict  # noqa: E402
+from swarm_runtime.wire import keys  # noqa: E402
+from swarm_runtime.wire.messages import (  # noqa: E402
     Message,
     PosesMsg,
     PvoMsg,
@@ -52,10 +53,8 @@ from swarm_runtime.messages import (  # noqa: E402
     decode,
     encode,
 )
-from swarm_runtime.metering import TX_OVERHEAD_BYTES_PER_MSG, wire_bytes  # noqa: E402
-from swarm_runtime.recorder import true_relative  # noqa: E402
-from swarm_runtime.scenario import Scenario, scenario_from_dict  # noqa: E402
 from swarm_runtime.world import World  # noqa: E402
+from swarm_runtime.world.feed import sensor_messages, truth_message  # noqa: E402
 
 RUN_ID = "c0ffee"  # a networked run id has 6 hex digits
 TOPICS = (keys.TOPIC_PVO, keys.TOPIC_POSES, keys.TOPIC_STATE)

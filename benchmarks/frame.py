@@ -9,16 +9,15 @@
 Every drone runs the real agent code in one process (the offline driver's message flow);
 drone 0's stages are timed: prior propagation + matching (predict), the PGO (update),
 and message encode + decode. Prints medians and p99 in milliseconds. Single BLAS thread
-and glibc's malloc thresholds tuned (swarm_runtime.allocator), as in the agent processes;
+and glibc's malloc thresholds tuned (swarm_runtime.process), as in the agent processes;
 ``--plain-malloc`` leaves malloc as it is, for a before/after figure.
 """
 
 from __future__ import annotations
 
-import os
+from swarm_runtime.process import one_blas_thread
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+one_blas_thread()  # before numpy is imported (swarm_runtime.process)
 
 import argparse  # noqa: E402
 import time  # noqa: E402
@@ -27,11 +26,11 @@ from collections import defaultdict  # noqa: E402
 import numpy as np  # noqa: E402
 
 from agents.core import AgentCore  # noqa: E402
-from swarm_runtime.allocator import tune_allocator  # noqa: E402
-from swarm_runtime.feed import sensor_messages  # noqa: E402
-from swarm_runtime.messages import decode, encode  # noqa: E402
+from swarm_runtime.process import tune_allocator  # noqa: E402
 from swarm_runtime.scenario import scenario_from_dict  # noqa: E402
+from swarm_runtime.wire.messages import decode, encode  # noqa: E402
 from swarm_runtime.world import World  # noqa: E402
+from swarm_runtime.world.feed import sensor_messages  # noqa: E402
 
 BASELINE_PGO = {"solver": "exact", "use_pair_ranges": True}  # the back-end before issue 7
 

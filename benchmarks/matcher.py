@@ -18,10 +18,9 @@ lowest and in the highest quarter of predicted variance.
 
 from __future__ import annotations
 
-import os
+from swarm_runtime.process import one_blas_thread
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+one_blas_thread()  # before numpy is imported (swarm_runtime.process)
 
 import argparse  # noqa: E402
 import time  # noqa: E402

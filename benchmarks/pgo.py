@@ -15,10 +15,9 @@ proportional to the factors) through the smallest graph.
 
 from __future__ import annotations
 
-import os
+from swarm_runtime.process import one_blas_thread
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+one_blas_thread()  # before numpy is imported (swarm_runtime.process)
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
@@ -31,7 +30,7 @@ from frame import run  # noqa: E402
 import estimator.local as local  # noqa: E402
 from estimator.pgo import PgoConfig, PoseGraph, SolveResult  # noqa: E402
 from estimator.pgo.solver import _Problem  # noqa: E402
-from swarm_runtime.allocator import tune_allocator  # noqa: E402
+from swarm_runtime.process import tune_allocator  # noqa: E402
 
 Recorded = list[tuple[PoseGraph, PgoConfig]]
 

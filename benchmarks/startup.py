@@ -31,12 +31,12 @@ ROOT = Path(__file__).resolve().parent.parent
 
 CHILD = r"""
 import os, sys, time, json
-for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(v, "1")
+from swarm_runtime.process import one_blas_thread
+one_blas_thread()
 from agents.agent import join
-from swarm_runtime.allocator import tune_allocator
+from swarm_runtime.process import tune_allocator
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.transport import Bus, SessionConfig, open_session
+from swarm_runtime.net.transport import Bus, SessionConfig, open_session
 
 def hwm():
     for line in open("/proc/self/status"):

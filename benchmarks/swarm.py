@@ -54,11 +54,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from swarm_runtime import keys
 from swarm_runtime.errors import LaunchError, MessageError, ScenarioError
-from swarm_runtime.messages import TelemetryMsg, TruthMsg, decode
+from swarm_runtime.net.transport import Bus, SessionConfig, free_tcp_port, open_session
 from swarm_runtime.scenario import apply_overrides, scenario_from_dict
-from swarm_runtime.transport import Bus, SessionConfig, free_tcp_port, open_session
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.messages import TelemetryMsg, TruthMsg, decode
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 RATE_HZ = 10.0  # the scenario rate (--rate)

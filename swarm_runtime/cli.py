@@ -16,13 +16,9 @@ Exit status: 0 success, 1 run failed, 2 bad input (scenario, arguments, run dire
 
 from __future__ import annotations
 
-import os
+from swarm_runtime.process import one_blas_thread
 
-# One BLAS thread per process, set before numpy loads: agents are one process per drone,
-# and multi-threaded BLAS across many processes on few cores was measured 3x slower
-# (16-drone PGO solve: 16 ms single-threaded vs 51 ms with default threads on 2 cores).
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+one_blas_thread()  # before numpy is imported (swarm_runtime.process)
 
 import argparse
 import logging
@@ -32,13 +28,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from swarm_runtime.errors import LaunchError, ReportError, ScenarioError, SecurityError
-from swarm_runtime.recording import RecordingError
+from swarm_runtime.net.transport import SessionConfig
+from swarm_runtime.run.recording import RecordingError
 from swarm_runtime.scenario import Scenario, dump_scenario, load_scenario
-from swarm_runtime.transport import SessionConfig
 
 if TYPE_CHECKING:
-    from swarm_runtime.launch import RunResult
-    from swarm_runtime.recorder import Recorder
+    from swarm_runtime.run.launch import RunResult
+    from swarm_runtime.run.recorder import Recorder
 
     OnProgress = Callable[[Recorder, int], None]
 
@@ -119,8 +115,8 @@ def _execute(sc: Scenario, run_dir: Path, go: Callable[[OnProgress], RunResult])
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from swarm_runtime.launch import RunResult, default_run_dir, run_swarm
-    from swarm_runtime.offline import run_offline
+    from swarm_runtime.run.launch import RunResult, default_run_dir, run_swarm
+    from swarm_runtime.run.offline import run_offline
 
     sc = load_scenario(args.scenario, _overrides(args))
     run_dir = Path(args.out) if args.out else default_run_dir(sc)
@@ -143,8 +139,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from swarm_runtime.recording import read_recording
-    from swarm_runtime.replay import default_replay_dir, replay, replay_scenario
+    from swarm_runtime.run.recording import read_recording
+    from swarm_runtime.run.replay import default_replay_dir, replay, replay_scenario
 
     recording = read_recording(Path(args.recording))
     sc = replay_scenario(recording, _overrides(args))
@@ -155,8 +151,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_feed(args: argparse.Namespace) -> int:
-    from swarm_runtime.recording import read_recording
-    from swarm_runtime.replay import run_feeder
+    from swarm_runtime.run.recording import read_recording
+    from swarm_runtime.run.replay import run_feeder
 
     recording = read_recording(Path(args.recording))
     sc = load_scenario(args.scenario) if args.scenario else recording.scenario
@@ -166,7 +162,7 @@ def cmd_feed(args: argparse.Namespace) -> int:
 
 
 def cmd_export_tum(args: argparse.Namespace) -> int:
-    from swarm_runtime.tum import export_tum
+    from swarm_runtime.report.tum import export_tum
 
     res = export_tum(Path(args.run_dir), Path(args.out) if args.out else None)
     print(f"{len(res.pairs)} observer-target pairs: est_i_j.txt and gt_i_j.txt in {res.out_dir}")
@@ -183,11 +179,11 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def session_config(args: argparse.Namespace, mode: str) -> SessionConfig:
     """SessionConfig from --connect/--listen and the optional --tls-dir/--identity."""
-    from swarm_runtime.transport import SessionConfig
+    from swarm_runtime.net.transport import SessionConfig
 
     options: dict[str, object] = {}
     if getattr(args, "tls_dir", None):
-        from swarm_runtime.security import tls_options
+        from swarm_runtime.net.security import tls_options
 
         if not args.identity:
             raise LaunchError("--tls-dir needs --identity (e.g. drone-3, world, router)")
@@ -213,11 +209,11 @@ def cmd_router(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from swarm_runtime.transport import open_session
+    from swarm_runtime.net.transport import open_session
 
     conf = session_config(args, "router")
     if args.acl_run is not None:
-        from swarm_runtime.security import access_control
+        from swarm_runtime.net.security import access_control
 
         options = dict(conf.options)
         options["access_control"] = access_control(args.acl_run, args.acl_drones)
@@ -237,8 +233,8 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     from rich.live import Live
     from rich.text import Text
 
-    from swarm_runtime.monitor import Monitor
-    from swarm_runtime.transport import Bus, open_session
+    from swarm_runtime.net.transport import Bus, open_session
+    from swarm_runtime.run.monitor import Monitor
 
     with open_session(session_config(args, "client")) as zs:
         bus = Bus(zs)
@@ -264,7 +260,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 
 
 def cmd_world(args: argparse.Namespace) -> int:
-    from swarm_runtime.world_node import run_world
+    from swarm_runtime.world.node import run_world
 
     sc = load_scenario(args.scenario, _overrides(args))
     session = session_config(args, args.session_mode)
@@ -370,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     mo.set_defaults(func=cmd_monitor)
 
     from swarm_runtime.bench.cli import add_parser as add_bench_command
-    from swarm_runtime.security import add_certs_command
+    from swarm_runtime.net.security import add_certs_command
     from swarm_runtime.training.cli import add_parser as add_train_command
 
     add_certs_command(sub)

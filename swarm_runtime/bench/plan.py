@@ -1,6 +1,6 @@
 """What ``swarm bench paper`` runs: methods x scenes x seeds, as a list of jobs.
 
-A job is one offline run (:func:`swarm_runtime.offline.run_offline`) of one resolved
+A job is one offline run (:func:`swarm_runtime.run.offline.run_offline`) of one resolved
 scenario with one method, written to ``OUT/runs/<scene>/<method>/<seed>/``. Its
 ``job.json`` holds what identifies it (the resolved scenario's hash, the PGO flag and, for
 the learned matcher, the weights' hash), so an unchanged job is skipped on a rerun and a

@@ -12,20 +12,18 @@ from __future__ import annotations
 import json
 import logging
 import multiprocessing
-import os
 import shutil
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 from swarm_runtime.bench.plan import JOB_FILE, Job
-from swarm_runtime.offline import run_offline
+from swarm_runtime.process import one_blas_thread
 from swarm_runtime.report import write_report
+from swarm_runtime.run.offline import run_offline
 from swarm_runtime.scenario import dump_scenario
 
 logger = logging.getLogger(__name__)
-
-BLAS_THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 @dataclass(frozen=True)
@@ -68,8 +66,7 @@ def run_tasks(
     failed). Returns (task name, error) of every failed task; a failure does not stop the
     others. BLAS is limited to one thread per worker (set before the workers import numpy).
     """
-    for var in BLAS_THREAD_VARS:
-        os.environ.setdefault(var, "1")
+    one_blas_thread()  # the spawned workers inherit it
     failures: list[tuple[str, str]] = []
     if not tasks:
         return failures

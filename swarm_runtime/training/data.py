@@ -26,9 +26,9 @@ from agents.core import AgentCore
 from estimator.geometry import so3_exp
 from estimator.matching.base import Matcher, MatchInput, MatchResult
 from estimator.matching.features import FrameFeatures, frame_features
-from swarm_runtime.feed import sensor_messages
 from swarm_runtime.scenario import Scenario, scenario_from_dict
 from swarm_runtime.world import World
+from swarm_runtime.world.feed import sensor_messages
 from swarm_runtime.world.simulator import WorldFrame
 from swarm_runtime.world.visibility import relative_in_body
 

@@ -7,11 +7,11 @@ import pytest
 
 from agents.agent import REALTIME_POSES_WAIT, REALTIME_PVO_WAIT, Agent
 from agents.pacing import STRIDE_START
-from swarm_runtime import keys
-from swarm_runtime.messages import PvoMsg, SensorsMsg, decode, encode
-from swarm_runtime.metering import Meter
+from swarm_runtime.net.metering import Meter
+from swarm_runtime.net.transport import Inbound
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.transport import Inbound
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.messages import PvoMsg, SensorsMsg, decode, encode
 
 
 class _Bus:

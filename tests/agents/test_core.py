@@ -9,10 +9,10 @@ import numpy as np
 
 from agents.core import AgentCore, estimator_config, initial_state, max_nfev
 from agents.neighbours import NeighbourTable
-from swarm_runtime.messages import PosesMsg, PvoMsg, SensorsMsg
-from swarm_runtime.offline import run_offline
 from swarm_runtime.report import write_report
+from swarm_runtime.run.offline import run_offline
 from swarm_runtime.scenario import load_scenario, scenario_from_dict
+from swarm_runtime.wire.messages import PosesMsg, PvoMsg, SensorsMsg
 
 
 def _scenario(**kw: object) -> object:

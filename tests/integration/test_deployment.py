@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm_runtime.transport import free_tcp_port
+from swarm_runtime.net.transport import free_tcp_port
 
 ROOT = Path(__file__).resolve().parents[2]
 SWARM = [sys.executable, "-m", "swarm_runtime.cli"]

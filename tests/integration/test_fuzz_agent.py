@@ -16,11 +16,11 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarm_runtime import keys
 from swarm_runtime.errors import MessageError
-from swarm_runtime.launch import Child, stop_children
-from swarm_runtime.messages import PosesMsg, PvoMsg, SensorsMsg, TelemetryMsg, decode, encode
-from swarm_runtime.transport import SessionConfig, free_tcp_port, open_session
+from swarm_runtime.net.transport import SessionConfig, free_tcp_port, open_session
+from swarm_runtime.run.launch import Child, stop_children
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.messages import PosesMsg, PvoMsg, SensorsMsg, TelemetryMsg, decode, encode
 
 pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
 RUN = "fuzz"

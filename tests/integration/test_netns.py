@@ -3,7 +3,7 @@ five agents over three others, realtime over TCP, once per wire encoding (compac
 float32). Asserts that every agent estimated every frame, and compares the bytes our
 meter reports per host with the TCP payload bytes the kernel counted for that host's
 sockets (``ss -tin``): within 15%, per direction. It also prints the per-message
-overheads the kernel's counts imply (the constants of ``swarm_runtime.metering``).
+overheads the kernel's counts imply (the constants of ``swarm_runtime.net.metering``).
 Needs root (ip netns); skipped with the reason otherwise. Namespaces are always removed.
 """
 
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm_runtime.metering import RX_OVERHEAD_BYTES_PER_MSG, TX_OVERHEAD_BYTES_PER_MSG
+from swarm_runtime.net.metering import RX_OVERHEAD_BYTES_PER_MSG, TX_OVERHEAD_BYTES_PER_MSG
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.netns, pytest.mark.multiprocess, pytest.mark.slow]

@@ -3,7 +3,7 @@ import sys
 
 import pytest
 
-from swarm_runtime.allocator import tune_allocator
+from swarm_runtime.process import tune_allocator
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc only")
 
@@ -18,7 +18,7 @@ def _in_fresh_process(code: str, env: dict[str, str] | None = None) -> str:
 
 def test_tune_allocator_takes_on_glibc_and_numpy_still_works() -> None:
     code = (
-        "import numpy as np; from swarm_runtime.allocator import tune_allocator\n"
+        "import numpy as np; from swarm_runtime.process import tune_allocator\n"
         "ok = tune_allocator()\n"
         "a = [np.ones((400, 100)) @ np.ones((100, 100)) for _ in range(50)]\n"
         "print(ok, float(a[-1][0, 0]))"
@@ -30,7 +30,7 @@ def test_users_own_glibc_settings_win() -> None:
     import os
 
     env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072")
-    code = "from swarm_runtime.allocator import tune_allocator; print(tune_allocator())"
+    code = "from swarm_runtime.process import tune_allocator; print(tune_allocator())"
     assert _in_fresh_process(code, env) == "False"
 
 

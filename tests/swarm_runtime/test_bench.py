@@ -21,7 +21,7 @@ from swarm_runtime.bench.plan import (
     scene_scenario,
 )
 from swarm_runtime.cli import main
-from swarm_runtime.offline import run_offline
+from swarm_runtime.run.offline import run_offline
 from swarm_runtime.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -3,15 +3,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm_runtime import keys
-from swarm_runtime.faults import LinkLoss, uniform_draw
-from swarm_runtime.metering import (
+from swarm_runtime.faults.links import LinkLoss, uniform_draw
+from swarm_runtime.net.metering import (
     RX_OVERHEAD_BYTES_PER_MSG,
     TX_OVERHEAD_BYTES_PER_MSG,
     Direction,
     Meter,
     wire_bytes,
 )
+from swarm_runtime.wire import keys
 
 
 def test_loss_is_deterministic_and_has_the_right_rate() -> None:

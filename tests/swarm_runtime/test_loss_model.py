@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_runtime.faults import GilbertElliott, LossModel
+from swarm_runtime.faults.links import GilbertElliott, LossModel
 from swarm_runtime.scenario import BurstLoss, scenario_from_dict
 
 

@@ -14,10 +14,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from swarm_runtime import messages as m
-from swarm_runtime import quantization as qz
 from swarm_runtime.errors import MessageError, SwarmError
-from swarm_runtime.messages import (
+from swarm_runtime.wire import messages as m
+from swarm_runtime.wire import quantization as qz
+from swarm_runtime.wire.messages import (
     KIND_POSES,
     KIND_PVO,
     KIND_STATE,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm_runtime import quantization as qz
+from swarm_runtime.wire import quantization as qz
 
 
 @pytest.mark.parametrize("n", [0, 1, 2, 3, 7, 15, 45])

@@ -17,12 +17,9 @@ import zenoh
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from swarm_runtime import keys
 from swarm_runtime.cli import main
-from swarm_runtime.feed import world_feed
-from swarm_runtime.messages import decode, encode
-from swarm_runtime.offline import run_offline
-from swarm_runtime.recording import (
+from swarm_runtime.run.offline import run_offline
+from swarm_runtime.run.recording import (
     FIELDS,
     MESSAGE_ENCODING,
     RECORDING_NAME,
@@ -33,6 +30,9 @@ from swarm_runtime.recording import (
     recorded_key_exprs,
 )
 from swarm_runtime.scenario import Scenario, load_scenario
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.messages import decode, encode
+from swarm_runtime.world.feed import world_feed
 
 ROOT = Path(__file__).resolve().parents[2]
 FRAMES = 12

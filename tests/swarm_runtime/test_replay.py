@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from swarm_runtime.offline import run_offline
-from swarm_runtime.recording import RECORDING_NAME, read_recording
-from swarm_runtime.replay import replay, replay_scenario
 from swarm_runtime.report import write_report
+from swarm_runtime.run.offline import run_offline
+from swarm_runtime.run.recording import RECORDING_NAME, read_recording
+from swarm_runtime.run.replay import replay, replay_scenario
 from swarm_runtime.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]

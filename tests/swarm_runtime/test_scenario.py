@@ -10,7 +10,6 @@ import yaml
 
 from estimator.matching import parse_matcher_spec
 from swarm_runtime.errors import ScenarioError, SwarmError
-from swarm_runtime.messages import WireEncoding
 from swarm_runtime.scenario import (
     Scenario,
     apply_overrides,
@@ -20,6 +19,7 @@ from swarm_runtime.scenario import (
     read_scenario_yaml,
     scenario_from_dict,
 )
+from swarm_runtime.wire.messages import WireEncoding
 
 REPO_SCENARIOS = sorted((Path(__file__).resolve().parents[2] / "scenarios").glob("*.yaml"))
 

@@ -1,4 +1,4 @@
-"""Certificates, mutual TLS and the router ACL (swarm_runtime.security).
+"""Certificates, mutual TLS and the router ACL (swarm_runtime.net.security).
 
 Every Zenoh test runs on loopback ``tls/127.0.0.1:<free port>`` with explicit endpoints;
 sessions are always closed (``open_session`` context managers) and every wait is bounded.
@@ -20,13 +20,13 @@ from cryptography.exceptions import InvalidSignature
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from swarm_runtime.errors import LaunchError, SecurityError
-from swarm_runtime.security import (
+from swarm_runtime.net.security import (
     access_control,
     add_certs_command,
     make_certs,
     tls_options,
 )
-from swarm_runtime.transport import SessionConfig, free_tcp_port, open_session
+from swarm_runtime.net.transport import SessionConfig, free_tcp_port, open_session
 
 RUN = "sec"
 DRONES = 6

@@ -6,7 +6,7 @@ from __future__ import annotations
 import time
 from datetime import UTC, datetime, timedelta
 
-from swarm_runtime.transport import (
+from swarm_runtime.net.transport import (
     MAX_STAMP_DELAY_S,
     Bus,
     SessionConfig,

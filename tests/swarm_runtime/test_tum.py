@@ -10,10 +10,10 @@ import pytest
 
 from estimator.metrics import grouped_rmse
 from swarm_runtime.cli import main
-from swarm_runtime.offline import run_offline
 from swarm_runtime.report import estimate_errors, load_run, write_report
+from swarm_runtime.report.tum import export_tum
+from swarm_runtime.run.offline import run_offline
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.tum import export_tum
 
 ROOT = Path(__file__).resolve().parents[2]
 N = 5

@@ -6,11 +6,11 @@ import threading
 import time
 from collections.abc import Iterator
 
-from swarm_runtime import keys
-from swarm_runtime.feed import FeedFrame, world_feed
+from swarm_runtime.net.transport import Bus, SessionConfig, free_tcp_port, open_session
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.transport import Bus, SessionConfig, free_tcp_port, open_session
-from swarm_runtime.world_node import WorldStats, run_world
+from swarm_runtime.wire import keys
+from swarm_runtime.world.feed import FeedFrame, world_feed
+from swarm_runtime.world.node import WorldStats, run_world
 
 SLOW_FIRST_S = 0.4  # [s] frame 0 takes this long to compute: four periods at 10 Hz
 

@@ -11,7 +11,7 @@ The agent-to-agent messages (PVO, poses, state: the communication load) come in 
 - ``float64``: every number as little-endian float64 (the reference);
 - ``float32``: the same fields as float32 (schema 1's layout);
 - ``compact`` (default): what the receivers use, in the number formats of
-  :mod:`swarm_runtime.quantization`. PVO: 6 x float16. Poses: target ids and the
+  :mod:`swarm_runtime.wire.quantization`. PVO: 6 x float16. Poses: target ids and the
   ``observed`` flags as bit masks; positions and variances of the *observed* targets
   only, since only those become factors at the receiver (``estimator.local.Share``); the
   UWB range to every target. State: ids as a bit mask, the yaw of each rotation only
@@ -42,8 +42,8 @@ import msgpack
 import numpy as np
 
 from estimator.geometry import so3_exp
-from swarm_runtime import quantization as qz
 from swarm_runtime.errors import MessageError
+from swarm_runtime.wire import quantization as qz
 
 log = logging.getLogger(__name__)
 

@@ -3,7 +3,7 @@
 One channel per Zenoh key (``sim/<run>/drone/<i>/sensors``, ``sim/<run>/truth``,
 ``swarm/<run>/drone/<i>/{pvo,poses,state}``, ``tele/<run>/drone/<i>/frame``), message
 encoding ``msgpack``: every message is the exact wire payload that
-:func:`swarm_runtime.messages.encode` produced. One schema per message kind, schema
+:func:`swarm_runtime.wire.messages.encode` produced. One schema per message kind, schema
 encoding ``swarm-fields+json``: a short JSON description of the decoded fields (shape,
 unit, frame). The resolved scenario is the attachment ``scenario.yaml``; run facts are the
 metadata record ``swarm.run``. docs/recording.md has the whole layout.
@@ -38,11 +38,11 @@ from mcap.records import Attachment, Channel, Footer, Header, McapRecord, Messag
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 
-from swarm_runtime import keys
-from swarm_runtime import messages as wire
 from swarm_runtime.errors import MessageError, SwarmError
-from swarm_runtime.feed import FeedFrame
 from swarm_runtime.scenario import Scenario, dump_scenario, scenario_from_dict
+from swarm_runtime.wire import keys
+from swarm_runtime.wire import messages as wire
+from swarm_runtime.world.feed import FeedFrame
 
 log = logging.getLogger(__name__)
 
@@ -137,8 +137,8 @@ def schema_json(kind: type) -> bytes:
     """The JSON description stored as the MCAP schema of one message kind."""
     doc = {
         "kind": kind.__name__,
-        "wire": "msgpack array from swarm_runtime.messages.encode; decode with "
-        "swarm_runtime.messages.decode",
+        "wire": "msgpack array from swarm_runtime.wire.messages.encode; decode with "
+        "swarm_runtime.wire.messages.decode",
         "wire_schema_version": wire.SCHEMA_VERSION,
         "fields": FIELDS[kind],
     }

@@ -1,7 +1,7 @@
 """The whole swarm in one process, without Zenoh: same agent code, driven in lockstep.
 
-Every message still goes through :func:`~swarm_runtime.messages.encode` /
-:func:`~swarm_runtime.messages.decode` (``network.encoding``) and through the same seeded
+Every message still goes through :func:`~swarm_runtime.wire.messages.encode` /
+:func:`~swarm_runtime.wire.messages.decode` (``network.encoding``) and through the same seeded
 loss decisions and meter accounting as the networked run, so a lockstep networked run and
 an offline run of one scenario produce the same estimates. Used for fast evaluation and to
 check the networked path against. The frames come from an iterator: the simulator
@@ -16,11 +16,14 @@ from pathlib import Path
 
 from agents.agent import state_due
 from agents.core import AgentCore
-from swarm_runtime import keys
-from swarm_runtime.allocator import tune_allocator
-from swarm_runtime.faults import LossModel
-from swarm_runtime.feed import FeedFrame, world_feed
-from swarm_runtime.messages import (
+from swarm_runtime.faults.links import LossModel
+from swarm_runtime.net.metering import Meter
+from swarm_runtime.process import tune_allocator
+from swarm_runtime.run.recorder import Recorder
+from swarm_runtime.run.recording import RECORDING_NAME, McapRecorder
+from swarm_runtime.scenario import Scenario
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.messages import (
     PosesMsg,
     PvoMsg,
     SensorsMsg,
@@ -29,10 +32,7 @@ from swarm_runtime.messages import (
     decode,
     encode,
 )
-from swarm_runtime.metering import Meter
-from swarm_runtime.recorder import Recorder
-from swarm_runtime.recording import RECORDING_NAME, McapRecorder
-from swarm_runtime.scenario import Scenario
+from swarm_runtime.world.feed import FeedFrame, world_feed
 
 OFFLINE_RUN_ID = "offline"
 
@@ -57,7 +57,7 @@ def run_offline(
     record: also write every message to ``run_dir / recording.mcap``; an exception
         leaves it as a crash would, readable up to the last whole frame.
     """
-    tune_allocator()  # as an agent process does (swarm_runtime.allocator)
+    tune_allocator()  # as an agent process does (swarm_runtime.process)
     n, encoding = scenario.n_drones, scenario.network.encoding
     rec = Recorder(run_dir, scenario, pgo, network="offline")
     tap = McapRecorder(run_dir / RECORDING_NAME, scenario, run_id, "offline") if record else None

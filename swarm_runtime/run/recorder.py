@@ -19,9 +19,9 @@ from typing import IO, Any
 import numpy as np
 
 from estimator.geometry import so3_exp
-from swarm_runtime.messages import TelemetryMsg, TruthMsg
-from swarm_runtime.metering import OVERHEAD_MODEL
+from swarm_runtime.net.metering import OVERHEAD_MODEL
 from swarm_runtime.scenario import Scenario, dump_scenario
+from swarm_runtime.wire.messages import TelemetryMsg, TruthMsg
 
 ESTIMATE_COLUMNS = [
     "frame",

@@ -3,7 +3,7 @@
 Keys are short on purpose: the router forwards the key string with every sample it
 delivers (a declared publisher sends only a key id), so ``s/<run>/<i>/p`` would be cheaper
 on receive still, but readable keys are worth their few bytes here; their cost is metered
-(see :mod:`swarm_runtime.metering`).
+(see :mod:`swarm_runtime.net.metering`).
 
 Namespaces: ``sim/`` is the simulator feed (world -> agents, truth -> recorder), ``swarm/``
 is the inter-agent traffic (the method's communication load), ``tele/`` is telemetry for

@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarm_runtime import keys
 from swarm_runtime.errors import MessageError
-from swarm_runtime.messages import TelemetryMsg, TruthMsg, decode
-from swarm_runtime.recorder import true_relative
-from swarm_runtime.transport import Bus
+from swarm_runtime.net.transport import Bus
+from swarm_runtime.run.recorder import true_relative
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.messages import TelemetryMsg, TruthMsg, decode
 
 WINDOW_S = 2.0  # [s] rates are averaged over this wall-clock window
 

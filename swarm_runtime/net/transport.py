@@ -23,7 +23,7 @@ from typing import Any, Literal, NamedTuple
 import zenoh
 
 from swarm_runtime.errors import LaunchError
-from swarm_runtime.metering import Meter
+from swarm_runtime.net.metering import Meter
 
 log = logging.getLogger(__name__)
 

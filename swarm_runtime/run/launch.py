@@ -25,15 +25,15 @@ from pathlib import Path
 from types import FrameType
 from typing import IO
 
-from swarm_runtime import keys
 from swarm_runtime.errors import LaunchError, MessageError
-from swarm_runtime.messages import TelemetryMsg, TruthMsg, decode
-from swarm_runtime.recorder import Recorder
-from swarm_runtime.recording import RECORDING_NAME, McapRecorder, recorded_key_exprs
+from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, free_tcp_port, open_session
+from swarm_runtime.process import PARENT_ENV, one_blas_thread
+from swarm_runtime.run.recorder import Recorder
+from swarm_runtime.run.recording import RECORDING_NAME, McapRecorder, recorded_key_exprs
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.supervision import PARENT_ENV
-from swarm_runtime.transport import Bus, Inbound, SessionConfig, free_tcp_port, open_session
-from swarm_runtime.world_node import membership_schedule
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.messages import TelemetryMsg, TruthMsg, decode
+from swarm_runtime.world.node import membership_schedule
 
 log = logging.getLogger(__name__)
 
@@ -70,9 +70,7 @@ def default_run_dir(scenario: Scenario, root: Path = Path("runs")) -> Path:
 
 def _spawn(name: str, argv: list[str], log_dir: Path) -> Child:
     f = (log_dir / f"{name}.log").open("wb")
-    env = dict(os.environ)
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        env.setdefault(var, "1")  # one BLAS thread per agent process (see cli.py)
+    env = dict(one_blas_thread(dict(os.environ)))  # one BLAS thread per child
     env[PARENT_ENV] = str(os.getpid())
     proc = subprocess.Popen(
         argv,

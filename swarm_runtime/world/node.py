@@ -16,13 +16,13 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-from swarm_runtime import keys
 from swarm_runtime.errors import LaunchError, MessageError
-from swarm_runtime.feed import FeedFrame, world_feed
-from swarm_runtime.messages import ControlMsg, TelemetryMsg, decode, encode
+from swarm_runtime.net.transport import Bus, SessionConfig, open_session
+from swarm_runtime.process import ParentWatch
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.supervision import ParentWatch
-from swarm_runtime.transport import Bus, SessionConfig, open_session
+from swarm_runtime.wire import keys
+from swarm_runtime.wire.messages import ControlMsg, TelemetryMsg, decode, encode
+from swarm_runtime.world.feed import FeedFrame, world_feed
 
 log = logging.getLogger(__name__)
 

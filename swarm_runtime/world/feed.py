@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimator.geometry import rotvec_of
-from swarm_runtime.messages import SensorsMsg, TruthMsg
 from swarm_runtime.scenario import Scenario
+from swarm_runtime.wire.messages import SensorsMsg, TruthMsg
 from swarm_runtime.world import World, WorldFrame
 
 
@@ -18,7 +18,7 @@ class FeedFrame:
     """One frame of the simulator feed: what the world publishes, as decoded messages.
 
     truth: the frame's ground truth (recorder and scoring only, never given to agents).
-    sensors: one :class:`~swarm_runtime.messages.SensorsMsg` per drone, in drone order.
+    sensors: one :class:`~swarm_runtime.wire.messages.SensorsMsg` per drone, in drone order.
     """
 
     truth: TruthMsg

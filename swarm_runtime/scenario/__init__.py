@@ -18,7 +18,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from swarm_runtime.errors import ScenarioError
-from swarm_runtime.messages import WireEncoding
+from swarm_runtime.wire.messages import WireEncoding
 
 Probability = Annotated[float, Field(ge=0.0, le=1.0)]
 PositiveFloat = Annotated[float, Field(gt=0.0)]

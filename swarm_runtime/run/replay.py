@@ -1,9 +1,9 @@
 """``swarm replay``: recorded sensor frames fed to fresh agents, offline or over Zenoh.
 
 The recording (``swarm run --record``) holds the resolved scenario and every frame's
-sensors and truth. Offline, the frames drive :func:`~swarm_runtime.offline.run_offline`
+sensors and truth. Offline, the frames drive :func:`~swarm_runtime.run.offline.run_offline`
 (the same :class:`~agents.core.AgentCore` path as ``swarm run --offline``). Networked,
-:func:`~swarm_runtime.launch.run_swarm` launches the run as ``swarm run`` does, with the
+:func:`~swarm_runtime.run.launch.run_swarm` launches the run as ``swarm run`` does, with the
 world process replaced by the feeder (:func:`run_feeder`, ``swarm feed``), which
 publishes the recorded frames instead of simulating them. Lockstep, same matcher and
 same PGO setting: the replay's estimates equal the original run's.
@@ -17,14 +17,14 @@ import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from swarm_runtime.feed import FeedFrame
-from swarm_runtime.launch import RunResult, run_swarm
-from swarm_runtime.offline import run_offline
-from swarm_runtime.recorder import Recorder
-from swarm_runtime.recording import Recording
+from swarm_runtime.net.transport import SessionConfig
+from swarm_runtime.run.launch import RunResult, run_swarm
+from swarm_runtime.run.offline import run_offline
+from swarm_runtime.run.recorder import Recorder
+from swarm_runtime.run.recording import Recording
 from swarm_runtime.scenario import Scenario, apply_overrides, dump_scenario, scenario_from_dict
-from swarm_runtime.transport import SessionConfig
-from swarm_runtime.world_node import WorldStats, run_world
+from swarm_runtime.world.feed import FeedFrame
+from swarm_runtime.world.node import WorldStats, run_world
 
 log = logging.getLogger(__name__)
 
@@ -74,5 +74,5 @@ def run_feeder(
     scenario: Scenario, frames: Iterable[FeedFrame], session: SessionConfig, run_id: str
 ) -> WorldStats:
     """Publish recorded frames to the agents as the world process does, then ``end``
-    (:func:`~swarm_runtime.world_node.run_world` with the frames given)."""
+    (:func:`~swarm_runtime.world.node.run_world` with the frames given)."""
     return run_world(scenario, session, run_id, frames)

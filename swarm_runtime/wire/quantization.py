@@ -1,5 +1,5 @@
 """Number formats of the compact wire encoding: bit-packed fixed-point lengths, angles,
-log-scale variances, id and flag bit masks. Pure numpy; :mod:`swarm_runtime.messages`
+log-scale variances, id and flag bit masks. Pure numpy; :mod:`swarm_runtime.wire.messages`
 lays the fields out and validates them.
 
 Saturation rules (a value a format cannot hold is clamped, never wrapped):
