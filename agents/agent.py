@@ -22,30 +22,20 @@ import os
 import signal
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import asdict
 from pathlib import Path
 from types import FrameType
 
-from agents.core import AgentCore
+from agents.core import AgentCore, AgentCounters, Event, Phase
 from agents.pacing import PgoPacer
 from agents.rehearsal import rehearse
 from swarm_runtime.errors import MessageError
-from swarm_runtime.faults.links import LossModel
 from swarm_runtime.net.metering import OVERHEAD_BYTES_PER_MSG
 from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, open_session
 from swarm_runtime.process import ParentWatch, tune_allocator
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.wire import keys
-from swarm_runtime.wire.messages import (
-    ControlMsg,
-    PosesMsg,
-    PvoMsg,
-    SensorsMsg,
-    StateMsg,
-    TelemetryMsg,
-    decode,
-    encode,
-)
+from swarm_runtime.wire import Message, SensorsMsg, decode, encode, keys
+from swarm_runtime.wire.keys import LOAD_TOPICS, Topic
 
 log = logging.getLogger(__name__)
 
@@ -60,32 +50,11 @@ REALTIME_POSES_WAIT = 0.6
 REALTIME_PGO_END = 0.8
 REALTIME_NARROW_END = 0.7  # a PGO that ended by this fraction narrows the agent's stride
 REALTIME_FIRST_PGO = 0.25  # until one is measured, a PGO is assumed to take this fraction
-STATE_PERIOD_FRAMES = 10  # full-state broadcast period (and on a neighbour's (re)join)
 REJOIN_WAIT_S = 3.0  # [s] a rejoining agent waits this long for a neighbour's state
 
 
-def state_due(frame: int, drone: int) -> bool:
-    """Whether ``drone`` broadcasts its full state after ``frame``: every
-    ``STATE_PERIOD_FRAMES``-th frame, staggered by drone id (measured at 16 drones on 2
-    cores: every agent's state on the same frames made those frames late together)."""
-    return (frame - drone) % STATE_PERIOD_FRAMES == 0
-
-
-@dataclass
-class AgentStats:
-    """Counters of one agent process."""
-
-    frames: int = 0
-    rejected: int = 0
-    dropped_injected: int = 0
-    missing: int = 0
-    late: int = 0
-    deadline_misses: int = 0
-    pgo_skipped: int = 0
-
-
 class Agent:
-    """One drone's agent bound to a :class:`Bus`."""
+    """One drone's agent bound to a :class:`Bus`: the core's frames on the wall clock."""
 
     def __init__(
         self, scenario: Scenario, drone: int, bus: Bus, run_id: str, rejoin: bool = False
@@ -94,17 +63,12 @@ class Agent:
         self.drone = drone
         self.bus = bus
         self.run = run_id
-        self.core = AgentCore(scenario, drone)
-        self.loss = LossModel(scenario)
-        self.stats = AgentStats()
+        self.core = AgentCore(scenario, drone, meter=bus.meter)
         # neighbours expected from the start; late joiners appear through liveliness
         late = {lj.drone for lj in scenario.faults.late_joins}
         self.alive = {j for j in range(scenario.n_drones) if j != drone and j not in late}
         self._alive_lock = threading.Lock()
         self.stop = threading.Event()
-        self._arrived: dict[tuple[str, int], set[int]] = {}
-        self._future: list[Inbound] = []
-        self._phase = "idle"  # idle -> pvo -> poses -> idle
         self._deadline = 0.0
         self._t_start = 0.0
         self._t_arrived = 0.0  # when the current frame's sensors arrived [s, monotonic]
@@ -113,18 +77,22 @@ class Agent:
         # when nothing was assumed of them (0 s)
         self.pacer = PgoPacer.start(scenario.pgo.period_frames, REALTIME_FIRST_PGO * scenario.dt_s)
         self.initialized = not rejoin
-        self.states: dict[int, StateMsg] = {}
+        self._held: list[Inbound] = []  # what came while rejoining, for after the start
         self._send_state = False
+
+    @property
+    def counters(self) -> AgentCounters:
+        return self.core.counters
 
     # -- wiring -----------------------------------------------------------------------
     def declare(self) -> None:
         b, r = self.bus, self.run
-        b.subscribe(keys.sensors(r, self.drone), keys.TOPIC_SENSORS, stamped=True)
-        for topic in (keys.TOPIC_PVO, keys.TOPIC_POSES, keys.TOPIC_STATE):
+        b.subscribe(keys.sensors(r, self.drone), Topic.SENSORS, stamped=True)
+        for topic in LOAD_TOPICS:
             own = keys.swarm(r, self.drone, topic)
             b.subscribe(keys.swarm_all(r, topic), topic, skip_key=own)  # not our own
             b.declare_publisher(own)  # before the flight, not on frame 0
-        b.subscribe(keys.control(r), "control")
+        b.subscribe(keys.control(r), Topic.CONTROL)
         b.declare_publisher(keys.telemetry(r, self.drone))
         b.watch_liveliness(keys.alive_all(r), self._on_liveliness)
         b.declare_token(keys.alive(r, self.drone))
@@ -135,8 +103,22 @@ class Agent:
             return
         with self._alive_lock:
             (self.alive.add if alive else self.alive.discard)(j)
-        if alive and self.stats.frames > 0:
+        if alive and self.counters.frames > 0:
             self._send_state = True  # a neighbour (re)joined: help it initialize
+
+    def _alive(self) -> set[int]:
+        with self._alive_lock:
+            return set(self.alive)
+
+    def _send(self, topic: Topic, msg: Message) -> None:
+        """Publish one of this agent's messages on its key (agent messages in the
+        scenario's encoding; telemetry is metered under its own topic: not comm load,
+        but it crosses the link)."""
+        if topic is Topic.TELEMETRY:
+            self.bus.put(keys.telemetry(self.run, self.drone), encode(msg), topic)
+            return
+        key = keys.swarm(self.run, self.drone, topic)
+        self.bus.put(key, encode(msg, self.sc.network.encoding), topic)
 
     # -- main loop --------------------------------------------------------------------
     def run_forever(self) -> None:
@@ -145,124 +127,69 @@ class Agent:
             if parent.gone():
                 log.warning("agent %d: the launcher is gone; exiting", self.drone)
                 return
-            wait = self._deadline - time.monotonic() if self._phase != "idle" else 0.5
+            idle = self.core.phase is Phase.IDLE
+            wait = 0.5 if idle else self._deadline - time.monotonic()
             item = self.bus.get(min(max(wait, 0.0), 0.5))
             if item is not None:
                 self._dispatch(item)
             self._advance()
             if self._send_state:
                 self._publish_state()
-        while self._phase != "idle":  # the end came while a frame was in flight: finish it
+        while self.core.phase is not Phase.IDLE:  # the end came mid-frame: finish it
             self._finish_phase(force=True)
 
     def _dispatch(self, item: Inbound) -> None:
+        """Decode and hand one sample to the core's door; act on what it asks."""
         try:
             msg = decode(item.payload)
         except MessageError as err:
-            self._reject(item.key, str(err))
+            self.core.reject(item.key, str(err))
             return
-        if item.topic == keys.TOPIC_SENSORS and isinstance(msg, SensorsMsg):
-            self.bus.meter.rx(item.topic, item.key, len(item.payload))
-            if msg.drone == self.drone:
-                self._start_frame(msg, item.arrived or time.monotonic())
-                return
-        elif item.topic == keys.TOPIC_STATE and isinstance(msg, StateMsg):
-            if keys.drone_of(item.key) == msg.drone and msg.drone < self.sc.n_drones:
-                if msg.drone != self.drone:
-                    self.bus.meter.rx(item.topic, item.key, len(item.payload))
-                    self.states[msg.drone] = msg
-                return
-        elif item.topic == "control" and isinstance(msg, ControlMsg):
-            self.bus.meter.rx(item.topic, item.key, len(item.payload))
+        event = self.core.receive(item.key, msg, len(item.payload))
+        if event is Event.SENSORS and isinstance(msg, SensorsMsg):
+            self._start_frame(msg, item.arrived or time.monotonic())
+        elif event is Event.END:
             self.stop.set()
-            return
-        elif (
-            item.topic in keys.SWARM_TOPICS
-            and isinstance(msg, PvoMsg | PosesMsg)
-            and keys.drone_of(item.key) == msg.drone
-            and msg.drone < self.sc.n_drones
-        ):
-            if msg.drone != self.drone:
-                self._on_neighbour(item, msg)
-            return
-        self._reject(item.key, f"unexpected {type(msg).__name__} on {item.topic}")
-
-    def _reject(self, key: str, why: str) -> None:
-        self.stats.rejected += 1
-        log.debug("rejected a payload on %s: %s", key, why)
-
-    def _on_neighbour(self, item: Inbound, msg: PvoMsg | PosesMsg) -> None:
-        if msg.frame > self.core.frame:
-            self._future.append(item)
-            return
-        if msg.frame < self.core.frame:
-            self.stats.late += 1
-            return
-        self._arrived.setdefault((item.topic, msg.frame), set()).add(msg.drone)
-        if self.loss.dropped(msg.drone, self.drone, item.topic, msg.frame):
-            self.stats.dropped_injected += 1
-            return
-        self.bus.meter.rx(item.topic, item.key, len(item.payload))
-        if isinstance(msg, PvoMsg):
-            self.core.neighbours.on_pvo(msg)
-        else:
-            self.core.neighbours.on_poses(msg)
 
     def _start_frame(self, msg: SensorsMsg, arrived: float) -> None:
         """``arrived``: when the sensors reached this process [s, monotonic]."""
-        if msg.frame <= self.core.frame:
-            return
-        if self._phase != "idle":  # a new frame before this one finished (realtime)
-            self.stats.deadline_misses += 1
+        if self.core.phase is not Phase.IDLE:  # a new frame before this one finished
+            self.counters.deadline_misses += 1
             self._cut_short = True
-        while self._phase != "idle":
+        while self.core.phase is not Phase.IDLE:
             self._finish_phase(force=True, behind=True)
         self._t_start = time.perf_counter()
         self._t_arrived = arrived
         if not self.initialized:
             self._initialize()
-        pvo = self.core.on_sensors(msg)
-        self.bus.put(
-            keys.swarm(self.run, self.drone, keys.TOPIC_PVO),
-            encode(pvo, self.sc.network.encoding),
-            keys.TOPIC_PVO,
-        )
-        self._phase = "pvo"
+        self._send(Topic.PVO, self.core.start(msg))
         self._deadline = self._phase_deadline(REALTIME_PVO_WAIT)
-        future, self._future = self._future, []
-        for item in future:
+        held, self._held = self._held, []
+        for item in held:
             self._dispatch(item)
 
     def _initialize(self) -> None:
         """A restarted or late agent starts from a neighbour's full state (no truth)."""
         deadline = time.monotonic() + REJOIN_WAIT_S
         while time.monotonic() < deadline:
-            with self._alive_lock:
-                complete = self.alive <= set(self.states)
             # wait for every live neighbour's state first: a reproducible choice
-            for state in sorted(self.states.values(), key=self._state_quality) if complete else []:
-                if self.core.initialize_from(state):
-                    log.info("agent %d initialized from drone %d's state", self.drone, state.drone)
-                    self.initialized = True
-                    return
+            source = self.core.rejoin(self._alive())
+            if source is not None:
+                log.info("agent %d initialized from drone %d's state", self.drone, source)
+                self.initialized = True
+                return
             item = self.bus.get(0.05)
-            if item is not None and item.topic in (keys.TOPIC_STATE, "control"):
+            if item is not None and item.topic in (Topic.STATE, Topic.CONTROL):
                 self._dispatch(item)
             elif item is not None:
-                self._future.append(item)
+                self._held.append(item)
         log.warning(
             "agent %d: no neighbour state arrived; starting from the take-off plan", self.drone
         )
         self.initialized = True
 
-    def _state_quality(self, state: StateMsg) -> tuple[int, float]:
-        """Sort key: newest first, then the neighbour most certain about this drone."""
-        mine = [v for j, v in zip(state.ids, state.var, strict=True) if int(j) == self.drone]
-        return (-state.frame, mine[0] if mine else float("inf"))
-
     def _publish_state(self) -> None:
-        key = keys.swarm(self.run, self.drone, keys.TOPIC_STATE)
-        self.bus.put(key, encode(self.core.state(), self.sc.network.encoding), keys.TOPIC_STATE)
+        self._send(Topic.STATE, self.core.state())
         self._send_state = False
 
     def _phase_deadline(self, realtime_fraction: float) -> float:
@@ -273,38 +200,26 @@ class Agent:
             return time.monotonic() + self.sc.network.lockstep_timeout_s
         return self._t_arrived + realtime_fraction * self.sc.dt_s
 
-    def _complete(self, topic: str) -> bool:
-        got = self._arrived.get((topic, self.core.frame), set())
-        with self._alive_lock:
-            return self.alive <= got
-
     def _advance(self) -> None:
-        if self._phase == "pvo" and self._complete(keys.TOPIC_PVO):
-            self._finish_phase()
-        if self._phase == "poses" and self._complete(keys.TOPIC_POSES):
-            self._finish_phase()
-        if self._phase != "idle" and time.monotonic() >= self._deadline:
+        for phase in (Phase.PVO, Phase.POSES):
+            if self.core.phase is phase and self.core.complete(self._alive()):
+                self._finish_phase()
+        if self.core.phase is not Phase.IDLE and time.monotonic() >= self._deadline:
             self._finish_phase(force=True)
 
     def _finish_phase(self, force: bool = False, behind: bool = False) -> None:
         """Leave the current phase (``force``: the wait ran out or a new frame came;
         ``behind``: the new frame came)."""
         if force:
-            topic = keys.TOPIC_PVO if self._phase == "pvo" else keys.TOPIC_POSES
-            got = self._arrived.get((topic, self.core.frame), set())
-            self.stats.missing += len(self.alive - got)
-        if self._phase == "pvo":
-            poses = self.core.front_end()
-            key = keys.swarm(self.run, self.drone, keys.TOPIC_POSES)
-            self.bus.put(key, encode(poses, self.sc.network.encoding), keys.TOPIC_POSES)
-            self._phase = "poses"
+            self.counters.absent += len(self._alive() - self.core.arrived())
+        if self.core.phase is Phase.PVO:
+            self._send(Topic.POSES, self.core.share())
             self._deadline = self._phase_deadline(REALTIME_POSES_WAIT)
-            if force and self._complete(keys.TOPIC_POSES):
+            if force and self.core.complete(self._alive()):
                 self._finish_phase()
             return
-        if self._phase == "poses":
+        if self.core.phase is Phase.POSES:
             self._publish_estimate(optimize=not self._skip_pgo(behind))
-            self._phase = "idle"
 
     def _skip_pgo(self, behind: bool) -> bool:
         """Realtime, with ``network.realtime_skip_pgo``: skip this frame's PGO when the
@@ -318,7 +233,7 @@ class Agent:
         p99)."""
         if not self._paced():
             return False
-        if behind or self.bus.pending(keys.TOPIC_SENSORS) > 0:
+        if behind or self.bus.pending(Topic.SENSORS) > 0:
             return True
         if not self.pacer.turn(self.core.frame, self.drone):
             return True
@@ -332,47 +247,23 @@ class Agent:
         return self._t_arrived + REALTIME_PGO_END * self.sc.dt_s
 
     def _publish_estimate(self, optimize: bool = True) -> None:
-        due = self.core.pgo_due()
-        if not optimize and due:
-            self.stats.pgo_skipped += 1
         t0 = time.monotonic()
-        est = self.core.estimate(optimize).estimate
+        out = self.core.finish(optimize)
         now = time.monotonic()
-        ran = optimize and due
-        if ran:
+        if out.ran_pgo:
             self.pacer.ran(now - t0)
         overdue = now > self._t_arrived + self.sc.dt_s
         if self.sc.mode == "realtime" and overdue and not self._cut_short:
-            self.stats.deadline_misses += 1  # finished, but more than a period late
+            self.counters.deadline_misses += 1  # finished, but more than a period late
         late = self._cut_short or overdue
         if self._paced():
             in_time = now <= self._t_arrived + REALTIME_NARROW_END * self.sc.dt_s
-            self.pacer.after_frame(late, ran and in_time)
+            self.pacer.after_frame(late, out.ran_pgo and in_time)
         self._cut_short = False
-        frame = self.core.frame
         latency_ms = (time.perf_counter() - self._t_start) * 1e3
-        self.stats.frames += 1
-        tel = TelemetryMsg(
-            frame=frame,
-            drone=self.drone,
-            t_est=est.t_i_j,
-            var=est.var_t,
-            assignment=est.assignment,
-            latency_ms=latency_ms,
-            comm=self.bus.meter.take(),
-            rejected=self.stats.rejected,
-            missing=self.core.neighbours.stale_count(frame, self.sc.estimator.stale_after_frames),
-            dropped=self.stats.dropped_injected,
-            late=self.stats.late,
-            deadline_misses=self.stats.deadline_misses,
-            pgo_skipped=self.stats.pgo_skipped,
-        )
-        # metered under its own topic: not comm load, but it crosses the link
-        self.bus.put(keys.telemetry(self.run, self.drone), encode(tel), "telemetry")
-        if state_due(frame, self.drone) or self._send_state:
+        self._send(Topic.TELEMETRY, self.core.telemetry(out, latency_ms))
+        if self.core.state_due() or self._send_state:
             self._publish_state()
-        for k in [k for k in self._arrived if k[1] < frame]:
-            del self._arrived[k]
 
 
 def _wire_totals(bus: Bus) -> dict[str, list[int]]:
@@ -390,13 +281,7 @@ def _write_stats(path: Path, agent: Agent, bus: Bus) -> None:
     """The agent's counters and per-topic meter totals as JSON (for tests and tools)."""
     data = {
         "drone": agent.drone,
-        "frames": agent.stats.frames,
-        "rejected": agent.stats.rejected,
-        "dropped_injected": agent.stats.dropped_injected,
-        "missing": agent.stats.missing,
-        "late": agent.stats.late,
-        "deadline_misses": agent.stats.deadline_misses,
-        "pgo_skipped": agent.stats.pgo_skipped,
+        **asdict(agent.counters),
         "meter": bus.meter.totals(),  # topic -> [tx_bytes, tx_msgs, rx_bytes, rx_msgs]
         "wire": _wire_totals(bus),  # the same for every sample that crossed the link
         "overhead_bytes_per_msg": OVERHEAD_BYTES_PER_MSG,
@@ -447,7 +332,7 @@ def run_agent(
     run_id: str,
     rejoin: bool = False,
     stats_out: Path | None = None,
-) -> AgentStats:
+) -> AgentCounters:
     """Join the network, run until the world says ``end`` (or SIGTERM/SIGINT), clean up."""
     if not 0 <= drone < scenario.n_drones:
         raise ValueError(f"drone id {drone} outside [0, {scenario.n_drones}) of the scenario")
@@ -472,5 +357,5 @@ def run_agent(
             bus.close()
             if stats_out is not None:
                 _write_stats(stats_out, agent, bus)
-    log.info("agent %d done: %s", drone, agent.stats)
-    return agent.stats
+    log.info("agent %d done: %s", drone, agent.counters)
+    return agent.counters

@@ -1,115 +1,116 @@
-"""The agent's per-frame logic without any I/O: messages in, messages out.
+"""The agent's whole frame protocol without any I/O: messages in, messages out.
 
-The networked agent (:mod:`agents.agent`) and offline drivers run this same code, so a
-networked lockstep run and an in-process run of one scenario give identical estimates.
+:class:`AgentCore` is the agent's door and its frame: every message that reaches the
+agent goes through :meth:`AgentCore.receive` (identity from the key, frame checks,
+injected link loss, metering, the neighbour table), and a frame is
+
+1. :meth:`~AgentCore.start` with the frame's sensors: the PVO to publish;
+2. once the neighbours' PVO of the frame arrived (:meth:`~AgentCore.complete`, or the
+   driver's wait ran out): :meth:`~AgentCore.share`, the front end to publish;
+3. once their front ends arrived: :meth:`~AgentCore.finish`, the PGO (or the Kalman
+   update), then :meth:`~AgentCore.telemetry` and, every ``STATE_PERIOD_FRAMES``-th
+   frame, :meth:`~AgentCore.state`.
+
+The networked agent (:mod:`agents.agent`: waits, deadlines, realtime pacing) and the
+in-process drivers (:mod:`agents.lockstep`: offline runs, training data, benchmarks) only
+move messages, so a networked lockstep run and an in-process run of one scenario give
+identical estimates.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
 from agents.neighbours import NeighbourTable, pvo_to_pose
 from agents.pacing import staggered
-from estimator.geometry import pose_from_rotvec, rotvec_of, so3_exp
-from estimator.local import EstimatorConfig, FrameEstimate, FrameInput, LocalEstimator, Share
-from estimator.matching import Matcher, build_matcher, parse_matcher_spec
-from estimator.pgo import PgoConfig
-from estimator.propagation import ProcessNoise
+from agents.settings import estimator_config, initial_state, make_matcher
+from estimator.geometry import pose_from_rotvec, rotvec_of
+from estimator.local import FrameEstimate, FrameInput, LocalEstimator, Share
+from estimator.matching import Matcher
 from estimator.relocalize import align_rotation, level, rotate_view_by
+from swarm_runtime.faults.links import LossModel, NoLoss
+from swarm_runtime.net.metering import Meter
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.wire.messages import PosesMsg, PvoMsg, SensorsMsg, StateMsg
-from swarm_runtime.world.trajectory import planned_initial_poses
+from swarm_runtime.wire import (
+    ControlMsg,
+    Message,
+    PosesMsg,
+    PvoMsg,
+    SensorsMsg,
+    StateMsg,
+    TelemetryMsg,
+    keys,
+)
+from swarm_runtime.wire.fields import counters
+from swarm_runtime.wire.keys import Topic
 
-INIT_ROT_SIGMA_RAD = float(np.deg2rad(1.0))  # [rad] take-off plan heading uncertainty
+log = logging.getLogger(__name__)
+
 REJOIN_ROT_SIGMA_RAD = float(np.deg2rad(10.0))  # [rad] a neighbour's stale view of us
+STATE_PERIOD_FRAMES = 10  # full-state broadcast period (and on a neighbour's (re)join)
+TELEMETRY_COUNTERS = tuple(counters(TelemetryMsg))  # the counters telemetry carries
 
 
-def estimator_config(scenario: Scenario, drone: int, pgo: bool | None = None) -> EstimatorConfig:
-    """The estimator settings of ``drone`` from the scenario (``pgo`` overrides it)."""
-    s = scenario
-    return EstimatorConfig(
-        n_drones=s.n_drones,
-        self_id=drone,
-        noise=ProcessNoise(
-            trans_sigma_m=s.sensors.pvo.trans_noise_m,
-            rot_sigma_rad=float(np.deg2rad(s.sensors.pvo.rot_noise_deg)),
-        ),
-        uwb_sigma_m=s.sensors.uwb.noise_m if s.pgo.range_sigma_m is None else s.pgo.range_sigma_m,
-        use_observations=s.matcher != "none",
-        pgo_enabled=s.pgo.enabled if pgo is None else pgo,
-        use_ranges=s.pgo.use_ranges,
-        use_shares=s.pgo.use_shares,
-        use_pair_ranges=s.pgo.use_pair_ranges,
-        prior_inflation=s.pgo.prior_inflation,
-        observation_var_scale=observation_var_scale(s),
-        ego=s.pgo.ego,
-        joint_prior=s.pgo.joint_prior,
-        share_inflation=s.pgo.share_inflation,
-        pgo=PgoConfig(
-            huber_delta=s.pgo.huber_delta,
-            huber_curvature=s.pgo.huber_curvature,
-            max_nfev=max_nfev(s),
-            tol=s.pgo.tolerance,
-            solver=s.pgo.solver,
-            warm_steps=s.pgo.warm_steps,
-        ),
-    )
+def state_due(frame: int, drone: int) -> bool:
+    """Whether ``drone`` broadcasts its full state after ``frame``: every
+    ``STATE_PERIOD_FRAMES``-th frame, staggered by drone id (measured at 16 drones on 2
+    cores: every agent's state on the same frames made those frames late together)."""
+    return (frame - drone) % STATE_PERIOD_FRAMES == 0
 
 
-SIMPLE_MATCH_VAR_SCALE = 0.03  # see PgoSettings.observation_var_scale
+class Phase(StrEnum):
+    """Where the agent is in its frame: waiting for the neighbours' PVO, for their front
+    ends, or between frames."""
+
+    IDLE = "idle"
+    PVO = "pvo"
+    POSES = "poses"
 
 
-def max_nfev(scenario: Scenario) -> int:
-    """The PGO's cap on scipy evaluations: ``pgo.max_nfev``, and in realtime mode at most
-    ``pgo.realtime_max_nfev``."""
-    p = scenario.pgo
-    if scenario.mode == "realtime" and p.realtime_max_nfev is not None:
-        return min(p.max_nfev, p.realtime_max_nfev)
-    return p.max_nfev
+class Event(StrEnum):
+    """What a received message asks of the driver."""
+
+    SENSORS = "sensors"  # a new frame's sensors: start it (AgentCore.start)
+    END = "end"  # the run is over
 
 
-def observation_var_scale(scenario: Scenario) -> float:
-    """The PGO's factor on matcher variances: the scenario's, else the matcher default."""
-    if scenario.pgo.observation_var_scale is not None:
-        return scenario.pgo.observation_var_scale
-    return SIMPLE_MATCH_VAR_SCALE if scenario.matcher.startswith("simple") else 1.0
+@dataclass
+class AgentCounters:
+    """One agent's counts; those telemetry carries have its fields' names (declared with a
+    frames.csv column in :class:`~swarm_runtime.wire.TelemetryMsg`).
 
+    Cumulative: frames, rejected, dropped, late, deadline_misses, pgo_skipped, absent.
+    ``missing`` is the current number of neighbours with stale odometry.
+    """
 
-def initial_state(scenario: Scenario, drone: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Take-off plan relative poses with seeded noise: (N,4,4) T_i_j, (N,) var_t, var_r."""
-    n = scenario.n_drones
-    T_W = planned_initial_poses(scenario)
-    T_W_i_inv = np.linalg.inv(T_W[drone])
-    rng = np.random.default_rng([scenario.seed, 7919, drone])
-    sigma = scenario.estimator.init_noise_m
-    T = T_W_i_inv[None] @ T_W
-    T[:, :3, 3] += rng.normal(0.0, sigma, (n, 3))
-    T[:, :3, :3] = T[:, :3, :3] @ so3_exp(rng.normal(0.0, INIT_ROT_SIGMA_RAD, (n, 3)))
-    T[drone] = np.eye(4)
-    var_t = np.full(n, max(sigma**2, 1e-4))
-    var_r = np.full(n, INIT_ROT_SIGMA_RAD**2)
-    return T, var_t, var_r
-
-
-def make_matcher(scenario: Scenario) -> Matcher:
-    return build_matcher(parse_matcher_spec(scenario.matcher), scenario.estimator.learned_weights)
+    frames: int = 0
+    rejected: int = 0  # malformed or misaddressed payloads
+    missing: int = 0
+    dropped: int = 0  # by injected link loss, at this agent's door
+    late: int = 0  # neighbour messages of frames this agent had finished
+    deadline_misses: int = 0  # realtime frames cut short or over a period late
+    pgo_skipped: int = 0  # PGO frames finished with the Kalman update instead
+    absent: int = 0  # neighbours whose message of a phase was still missing when it ended
 
 
 @dataclass(frozen=True)
 class FrameOutput:
-    """The frame's full estimate (for telemetry)."""
+    """The frame's full estimate, and whether it ran the PGO."""
 
     estimate: FrameEstimate
+    ran_pgo: bool = True
 
 
 class AgentCore:
     """Drone ``drone``'s estimator fed with decoded messages.
 
-    Per frame: :meth:`on_sensors` (returns the PVO to publish), then, once the
-    neighbours' PVO of the frame arrived, :meth:`front_end` (returns the poses message to
-    publish), then, once their poses of the frame arrived, :meth:`estimate`.
+    meter: where received messages are counted (the networked agent passes its bus's,
+    whose puts count the sent ones); loss: the injected link loss applied at the door
+    (default the scenario's).
     """
 
     def __init__(
@@ -118,6 +119,8 @@ class AgentCore:
         drone: int,
         pgo: bool | None = None,
         matcher: Matcher | None = None,
+        meter: Meter | None = None,
+        loss: LossModel | NoLoss | None = None,
     ) -> None:
         """matcher: the scenario's matcher, if one is built already (matchers keep no
         state between frames, so cores may share one); else it is built here."""
@@ -128,13 +131,178 @@ class AgentCore:
         config = estimator_config(scenario, drone, pgo)
         matcher = make_matcher(scenario) if matcher is None else matcher
         self.estimator = LocalEstimator(config, matcher, T, var_t, var_r)
+        self.meter = Meter() if meter is None else meter
+        self.loss: LossModel | NoLoss = LossModel(scenario) if loss is None else loss
+        self.counters = AgentCounters()
+        self.phase = Phase.IDLE
         self.sensors: SensorsMsg | None = None
+        self.states: dict[int, StateMsg] = {}  # each neighbour's latest full state
+        self._arrived: dict[tuple[Topic, int], set[int]] = {}
+        self._future: list[tuple[str, PvoMsg | PosesMsg, int]] = []
         self._realign = False
 
     @property
     def frame(self) -> int:
         return -1 if self.sensors is None else self.sensors.frame
 
+    # -- the door ---------------------------------------------------------------------
+    def receive(self, key: str, msg: Message, nbytes: int) -> Event | None:
+        """A decoded message that arrived on ``key`` (``nbytes`` of payload). The drone it
+        is from (or for) is the key's: a payload that names another is rejected. Returns
+        what the driver must do, if anything."""
+        topic, src = keys.topic_of(key), keys.drone_of(key)
+        if isinstance(msg, ControlMsg) and topic is Topic.CONTROL:
+            self.meter.rx(Topic.CONTROL, key, nbytes)
+            return Event.END
+        if topic is not _TOPIC.get(type(msg)) or src is None or src >= self.scenario.n_drones:
+            self.reject(key, f"a {type(msg).__name__} on {key}")
+        elif isinstance(msg, SensorsMsg):
+            self.meter.rx(Topic.SENSORS, key, nbytes)
+            if src == self.drone == msg.drone:
+                return Event.SENSORS if msg.frame > self.frame else None
+            self.reject(key, f"sensors of drone {msg.drone} on {key}")
+        elif isinstance(msg, PvoMsg | PosesMsg | StateMsg) and msg.drone == src:
+            if src != self.drone:
+                self._from_neighbour(key, msg, nbytes)
+        else:
+            self.reject(key, f"a {type(msg).__name__} of another drone on {key}")
+        return None
+
+    def reject(self, key: str, why: str) -> None:
+        """Count a payload that is malformed or not for this agent (it is dropped)."""
+        self.counters.rejected += 1
+        log.debug("rejected a payload on %s: %s", key, why)
+
+    def _from_neighbour(self, key: str, msg: PvoMsg | PosesMsg | StateMsg, nbytes: int) -> None:
+        topic = _AGENT_TOPIC[type(msg)]
+        if not isinstance(msg, StateMsg):
+            if msg.frame > self.frame:
+                self._future.append((key, msg, nbytes))  # a frame this agent has not started
+                return
+            if msg.frame < self.frame:
+                self.counters.late += 1
+                return
+            # arrived, even if the injected loss drops it: nobody waits for a lost message
+            self._arrived.setdefault((topic, msg.frame), set()).add(msg.drone)
+        if self.loss.dropped(msg.drone, self.drone, topic, msg.frame):
+            self.counters.dropped += 1
+            return
+        self.meter.rx(topic, key, nbytes)
+        if isinstance(msg, PvoMsg):
+            self.neighbours.on_pvo(msg)
+        elif isinstance(msg, PosesMsg):
+            self.neighbours.on_poses(msg)
+        else:
+            self.states[msg.drone] = msg
+
+    # -- the frame --------------------------------------------------------------------
+    def start(self, msg: SensorsMsg) -> PvoMsg:
+        """Start the frame of ``msg`` (the previous one finished); return the PVO
+        increment to publish at once. Messages that came early for it are taken now."""
+        if self.phase is not Phase.IDLE:
+            raise RuntimeError(f"start() in phase {self.phase}: finish the frame first")
+        self.sensors = msg
+        self.phase = Phase.PVO
+        future, self._future = self._future, []
+        for key, early, nbytes in future:
+            self._from_neighbour(key, early, nbytes)
+        return PvoMsg(frame=msg.frame, drone=self.drone, pvo=msg.pvo.copy())
+
+    def waiting_for(self) -> Topic | None:
+        """The neighbours' topic the current phase waits for (None between frames)."""
+        return _WAITS.get(self.phase)
+
+    def arrived(self) -> set[int]:
+        """The neighbours whose message of the current phase arrived this frame."""
+        topic = self.waiting_for()
+        return set() if topic is None else self._arrived.get((topic, self.frame), set())
+
+    def complete(self, alive: set[int]) -> bool:
+        """Whether every neighbour in ``alive`` sent the current phase's message."""
+        return alive <= self.arrived()
+
+    def share(self) -> PosesMsg:
+        """Propagate and match with whatever neighbours' PVO arrived; the message to share."""
+        msg = self.sensors
+        if msg is None or self.phase is not Phase.PVO:
+            raise RuntimeError(f"share() in phase {self.phase}: start a frame first")
+        self.phase = Phase.POSES
+        fe = self.estimator.predict(self._frame_input(msg))
+        return PosesMsg(
+            frame=msg.frame,
+            drone=self.drone,
+            ids=fe.ids.copy(),
+            t=fe.t_i_j.copy(),
+            var=fe.var.copy(),
+            observed=fe.match.matched.copy(),
+            ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
+        )
+
+    def _frame_input(self, msg: SensorsMsg) -> FrameInput:
+        n = self.scenario.n_drones
+        dT_others, fresh = self.neighbours.increments(msg.frame)
+        ranges = np.full(n, np.nan)
+        ids = msg.range_ids
+        ok = (ids >= 0) & (ids < n) & (ids != self.drone)
+        ranges[ids[ok]] = msg.ranges_m[ok]
+        if self._realign and len(msg.bearings):
+            self._realign_view(msg.bearings, span_deg=180.0)
+        return FrameInput(
+            dT_self=pvo_to_pose(msg.pvo),
+            dT_others=dT_others,
+            fresh=fresh,
+            ranges_m=ranges,
+            bearings=msg.bearings,
+        )
+
+    def pgo_due(self) -> bool:
+        """Whether this frame is one of this drone's PGO frames: every
+        ``pgo.period_frames``-th, staggered by drone id so the swarm's solves spread
+        evenly over the frames."""
+        return staggered(self.frame, self.drone, self.scenario.pgo.period_frames)
+
+    def finish(self, optimize: bool = True) -> FrameOutput:
+        """Optimize the frame with whatever neighbours' front ends of this frame arrived,
+        on the PGO's frames (:meth:`pgo_due`); ``optimize`` False (a realtime agent short
+        of time), or not due: finish it with the Kalman update instead (a due PGO not
+        run counts as ``pgo_skipped``)."""
+        if self.phase is not Phase.POSES:
+            raise RuntimeError(f"finish() in phase {self.phase}: share() first")
+        due = self.pgo_due()
+        if due and not optimize:
+            self.counters.pgo_skipped += 1
+        ran = optimize and due
+        shares = tuple(_share(p) for p in self.neighbours.shares(self.frame))
+        est = self.estimator.update(shares, ran)
+        self.counters.frames += 1
+        self.phase = Phase.IDLE
+        for k in [k for k in self._arrived if k[1] < self.frame]:
+            del self._arrived[k]
+        return FrameOutput(estimate=est, ran_pgo=ran)
+
+    def telemetry(self, out: FrameOutput, latency_ms: float) -> TelemetryMsg:
+        """What this agent reports about the frame it finished: ``out`` and the counters;
+        the frame's message counts are taken from the meter."""
+        c, est = self.counters, out.estimate
+        c.missing = self.neighbours.stale_count(
+            self.frame, self.scenario.estimator.stale_after_frames
+        )
+        return TelemetryMsg(
+            frame=self.frame,
+            drone=self.drone,
+            t_est=est.t_i_j,
+            var=est.var_t,
+            assignment=est.assignment,
+            latency_ms=latency_ms,
+            comm=self.meter.take(),
+            **{name: getattr(c, name) for name in TELEMETRY_COUNTERS},
+        )
+
+    def state_due(self) -> bool:
+        """Whether this agent broadcasts its full state after the frame (:func:`state_due`)."""
+        return state_due(self.frame, self.drone)
+
+    # -- (re)joining ------------------------------------------------------------------
     def state(self) -> StateMsg:
         """The current full estimate, for (re)joining neighbours."""
         est = self.estimator.estimate()
@@ -147,6 +315,22 @@ class AgentCore:
             t=est.t_i_j[o],
             var=est.var_t[o],
         )
+
+    def rejoin(self, alive: set[int]) -> int | None:
+        """Once every neighbour in ``alive`` sent its state: (re)start from the best one
+        (newest, then most certain about this drone; a reproducible choice). Returns the
+        drone it started from, None while states are missing or none has this drone."""
+        if not alive <= set(self.states):
+            return None
+        for st in sorted(self.states.values(), key=self._state_quality):
+            if self.initialize_from(st):
+                return st.drone
+        return None
+
+    def _state_quality(self, state: StateMsg) -> tuple[int, float]:
+        """Sort key: newest first, then the neighbour most certain about this drone."""
+        mine = [v for j, v in zip(state.ids, state.var, strict=True) if int(j) == self.drone]
+        return (-state.frame, mine[0] if mine else float("inf"))
 
     def initialize_from(self, state: StateMsg) -> bool:
         """(Re)start from neighbour s's estimates: T_i_j = inv(T_s_i) T_s_j. False if s's
@@ -192,66 +376,26 @@ class AgentCore:
         est.reset(T, full.var_t, full.var_r)
         self._realign = False
 
-    def on_sensors(self, msg: SensorsMsg) -> PvoMsg:
-        """Store the frame's sensors; return the PVO increment to publish at once."""
-        self.sensors = msg
-        return PvoMsg(frame=msg.frame, drone=self.drone, pvo=msg.pvo.copy())
 
-    def front_end(self) -> PosesMsg:
-        """Propagate and match with whatever neighbours' PVO arrived; the message to share."""
-        msg = self.sensors
-        if msg is None:
-            raise RuntimeError("front_end() called before on_sensors()")
-        n = self.scenario.n_drones
-        dT_others, fresh = self.neighbours.increments(msg.frame)
-        ranges = np.full(n, np.nan)
-        ids = msg.range_ids
-        ok = (ids >= 0) & (ids < n) & (ids != self.drone)
-        ranges[ids[ok]] = msg.ranges_m[ok]
-        if self._realign and len(msg.bearings):
-            self._realign_view(msg.bearings, span_deg=180.0)
-        fe = self.estimator.predict(
-            FrameInput(
-                dT_self=pvo_to_pose(msg.pvo),
-                dT_others=dT_others,
-                fresh=fresh,
-                ranges_m=ranges,
-                bearings=msg.bearings,
-            )
-        )
-        return PosesMsg(
-            frame=msg.frame,
-            drone=self.drone,
-            ids=fe.ids.copy(),
-            t=fe.t_i_j.copy(),
-            var=fe.var.copy(),
-            observed=fe.match.matched.copy(),
-            ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
-        )
-
-    def pgo_due(self) -> bool:
-        """Whether this frame is one of this drone's PGO frames: every
-        ``pgo.period_frames``-th, staggered by drone id so the swarm's solves spread
-        evenly over the frames."""
-        return staggered(self.frame, self.drone, self.scenario.pgo.period_frames)
-
-    def estimate(self, optimize: bool = True) -> FrameOutput:
-        """Optimize the frame with whatever neighbours' poses of this frame arrived, on the
-        PGO's frames (:meth:`pgo_due`); ``optimize`` False, or not due: finish it with the
-        Kalman update instead (LocalEstimator.update)."""
-        optimize = optimize and self.pgo_due()
-        shares = tuple(
-            Share(
-                src=p.drone,
-                ids=p.ids,
-                t=p.t,
-                var=p.var,
-                observed=p.observed if p.observed.size else np.zeros(p.ids.size, dtype=bool),
-                ranges_m=np.where(p.ranges_m >= 0, p.ranges_m, np.nan) if p.ranges_m.size else None,
-            )
-            for p in self.neighbours.shares(self.frame)
-        )
-        return FrameOutput(estimate=self.estimator.update(shares, optimize))
+_AGENT_TOPIC = {PvoMsg: Topic.PVO, PosesMsg: Topic.POSES, StateMsg: Topic.STATE}
+_TOPIC: dict[type, Topic] = {
+    **_AGENT_TOPIC,
+    SensorsMsg: Topic.SENSORS,
+    ControlMsg: Topic.CONTROL,
+}
+_WAITS = {Phase.PVO: Topic.PVO, Phase.POSES: Topic.POSES}
 
 
-__all__ = ["AgentCore", "FrameOutput", "estimator_config", "initial_state"]
+def _share(p: PosesMsg) -> Share:
+    """A neighbour's front-end message as the estimator's :class:`Share`."""
+    return Share(
+        src=p.drone,
+        ids=p.ids,
+        t=p.t,
+        var=p.var,
+        observed=p.observed if p.observed.size else np.zeros(p.ids.size, dtype=bool),
+        ranges_m=np.where(p.ranges_m >= 0, p.ranges_m, np.nan) if p.ranges_m.size else None,
+    )
+
+
+__all__ = ["AgentCore", "AgentCounters", "Event", "FrameOutput", "Phase", "state_due"]

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estimator.geometry import pose_from_rotvec
-from swarm_runtime.wire.messages import PosesMsg, PvoMsg
+from swarm_runtime.wire import PosesMsg, PvoMsg
 
 
 def pvo_to_pose(pvo: np.ndarray) -> np.ndarray:

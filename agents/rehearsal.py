@@ -12,31 +12,22 @@ frame of the take-off plan that involves no ground truth, and then is thrown awa
 
 from __future__ import annotations
 
-import time
-from typing import TypeVar
-
 import numpy as np
 
 from agents.core import AgentCore
+from agents.lockstep import LockstepSwarm, through_wire
 from estimator.matching import Matcher
+from swarm_runtime.faults.links import NoLoss
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.wire.messages import (
-    PosesMsg,
-    PvoMsg,
-    SensorsMsg,
-    StateMsg,
-    WireEncoding,
-    decode,
-    encode,
-)
-from swarm_runtime.world.trajectory import planned_initial_poses
+from swarm_runtime.scenario.formation import takeoff_poses
+from swarm_runtime.wire import SensorsMsg
 
 
 def planned_sensors(scenario: Scenario, drone: int, frame: int = 0) -> SensorsMsg:
     """The sensors ``drone`` would read at take-off if the plan were exact: no motion, the
     planned ranges to every other drone and bearings to the nearest ones (as many as the
     camera has slots). Synthetic: built from the take-off plan the agent knows."""
-    T_W = planned_initial_poses(scenario)
+    T_W = takeoff_poses(scenario)
     T = np.linalg.inv(T_W[drone])[None] @ T_W  # (N, 4, 4) T_i_j in drone's body frame
     others = np.array([j for j in range(scenario.n_drones) if j != drone], dtype=np.int64)
     t = T[others, :3, 3]
@@ -57,33 +48,16 @@ def planned_sensors(scenario: Scenario, drone: int, frame: int = 0) -> SensorsMs
 def rehearse(scenario: Scenario, drone: int, matcher: Matcher | None = None) -> float:
     """Run one synthetic frame through throwaway cores of ``drone`` and one neighbour (so
     the neighbours' shares are in the graph), with the PGO and every message through the
-    wire format, as in flight; ``matcher``: the agent's own (loading the learned one again
-    costs 4-10 ms), else one is built. Returns the estimate's wall time [s], 0.0 with one
-    drone."""
+    wire format, as in flight (no injected loss); ``matcher``: the agent's own (loading
+    the learned one again costs 4-10 ms), else one is built. Returns the estimate's wall
+    time [s], 0.0 with one drone."""
     n = scenario.n_drones
     if n < 2:
         return 0.0
-    cores = [AgentCore(scenario, j, matcher=matcher) for j in (drone, (drone + 1) % n)]
-    enc = scenario.network.encoding
-    sensors = [_wire(planned_sensors(scenario, c.drone), SensorsMsg) for c in cores]
-    pvos = [_wire(c.on_sensors(m), PvoMsg, enc) for c, m in zip(cores, sensors, strict=True)]
-    for c, other in zip(cores, reversed(pvos), strict=True):
-        c.neighbours.on_pvo(other)
-    poses = [_wire(c.front_end(), PosesMsg, enc) for c in cores]
-    for c, shared in zip(cores, reversed(poses), strict=True):
-        c.neighbours.on_poses(shared)
-    t0 = time.perf_counter()
-    cores[0].estimate()
-    wall = time.perf_counter() - t0
-    _wire(cores[0].state(), StateMsg, enc)
-    return wall
-
-
-_M = TypeVar("_M", SensorsMsg, PvoMsg, PosesMsg, StateMsg)
-
-
-def _wire(msg: _M, kind: type[_M], encoding: WireEncoding | None = None) -> _M:
-    """``msg`` encoded and decoded again (``encoding``: the scenario's, else the default)."""
-    out = decode(encode(msg) if encoding is None else encode(msg, encoding), expect=kind)
-    assert isinstance(out, kind)
-    return out
+    drones = (drone, (drone + 1) % n)
+    cores = [AgentCore(scenario, j, matcher=matcher, loss=NoLoss()) for j in drones]
+    wire = through_wire(scenario.network.encoding)
+    swarm = LockstepSwarm(cores, "rehearsal", lambda key, msg: (0, wire(key, msg)[1]))
+    frame = swarm.frame([planned_sensors(scenario, j) for j in drones])
+    wire("", cores[0].state())
+    return frame[0].seconds["finish"]

@@ -3,8 +3,8 @@
     .venv/bin/python benchmarks/comm.py            # 4, 8, 16, 32 drones; plot runs/bench/comm.png
     .venv/bin/python benchmarks/comm.py --quick    # 4 and 8 drones, a few frames (CI)
 
-Every drone runs the real agent code in one process (the offline driver's message flow:
-lockstep, no loss, the state every STATE_PERIOD_FRAMES frames). Every published message is
+Every drone runs the real agent code in one process (agents.lockstep, the offline driver's message
+flow: lockstep, no loss, the state every STATE_PERIOD_FRAMES frames). Every published message is
 sized in *every* encoding with the meter's transmit rule (``metering.wire_bytes``: payload
 + TX overhead; a declared publisher's key does not travel with each put), so the
 encodings are compared on the same messages; the receivers decode compact. Up to 16
@@ -38,26 +38,20 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from agents.agent import STATE_PERIOD_FRAMES, state_due  # noqa: E402
-from agents.core import AgentCore  # noqa: E402
+from agents.core import STATE_PERIOD_FRAMES, AgentCore  # noqa: E402
+from agents.lockstep import LockstepSwarm, Post  # noqa: E402
 from estimator.metrics import rmse  # noqa: E402
+from swarm_runtime.faults.links import NoLoss  # noqa: E402
 from swarm_runtime.net.metering import TX_OVERHEAD_BYTES_PER_MSG, wire_bytes  # noqa: E402
 from swarm_runtime.run.recorder import true_relative  # noqa: E402
 from swarm_runtime.scenario import Scenario, scenario_from_dict  # noqa: E402
-from swarm_runtime.wire import keys  # noqa: E402
-from swarm_runtime.wire.messages import (  # noqa: E402
-    Message,
-    PosesMsg,
-    PvoMsg,
-    WireEncoding,
-    decode,
-    encode,
-)
+from swarm_runtime.wire import Message, PosesMsg, WireEncoding, decode, encode, keys  # noqa: E402
+from swarm_runtime.wire.keys import Topic  # noqa: E402
 from swarm_runtime.world import World  # noqa: E402
 from swarm_runtime.world.feed import sensor_messages, truth_message  # noqa: E402
 
 RUN_ID = "c0ffee"  # a networked run id has 6 hex digits
-TOPICS = (keys.TOPIC_PVO, keys.TOPIC_POSES, keys.TOPIC_STATE)
+TOPICS = (Topic.PVO, Topic.POSES, Topic.STATE)
 TARGET_BYTES_PER_S = 2000.0  # issue 7, target 4: publication per agent at 16 drones
 
 
@@ -90,7 +84,7 @@ class Run:
 
     def topic_rate(self, enc: WireEncoding, topic: str) -> float:
         """Steady-state bytes per second per agent on ``topic`` [B/s]."""
-        per_s = self.rate_hz / (STATE_PERIOD_FRAMES if topic == keys.TOPIC_STATE else 1)
+        per_s = self.rate_hz / (STATE_PERIOD_FRAMES if topic == Topic.STATE else 1)
         return float(np.mean(self.sizes[(enc, topic)])) * per_s
 
     def publication(self, enc: WireEncoding) -> float:
@@ -107,51 +101,44 @@ class Run:
         return float((self.n - 1) * np.mean(self.per_agent[enc]))
 
 
-def _send(run: Run, msg: Message, topic: str, drone: int, frame_counts: np.ndarray) -> Message:
-    """Size ``msg`` in every encoding; return what the receivers decode."""
-    key = keys.swarm(RUN_ID, drone, topic)
-    for enc in WireEncoding:
-        nbytes = wire_bytes(key, len(encode(msg, enc)))
-        run.sizes.setdefault((enc, topic), []).append(nbytes)
-        if topic != keys.TOPIC_STATE:
-            frame_counts[list(WireEncoding).index(enc), drone] += nbytes
-    return decode(encode(msg, run.decoded))
+def _sizing(run: Run, frame_counts: np.ndarray) -> Post:
+    """The post of a run: every published agent message sized in every encoding (the
+    per-frame topics also summed per drone); the receivers get it decoded from
+    ``run.decoded``. Sensors pass as they are."""
+
+    def post(key: str, msg: Message) -> tuple[int, Message]:
+        topic = keys.topic_of(key)
+        if topic is None or not topic.load:
+            return 0, msg
+        drone = keys.drone_of(key)
+        for enc in WireEncoding:
+            nbytes = wire_bytes(key, len(encode(msg, enc)))
+            run.sizes.setdefault((enc, topic), []).append(nbytes)
+            if topic != Topic.STATE:
+                frame_counts[list(WireEncoding).index(enc), drone] += nbytes
+        if isinstance(msg, PosesMsg):
+            run.observed.append(int(np.count_nonzero(msg.observed)))
+        payload = encode(msg, run.decoded)
+        return len(payload), decode(payload)
+
+    return post
 
 
 def run(n: int, frames: int, decoded: WireEncoding) -> Run:
     """Fly ``frames`` frames of :func:`scenario` with ``n`` drones."""
     sc = scenario(n, frames)
-    cores = [AgentCore(sc, i) for i in range(n)]
     out = Run(n, sc.rate_hz, decoded)
     totals = np.zeros((len(WireEncoding), n))  # per-frame topics, summed over the run [B]
+    cores = [AgentCore(sc, i, loss=NoLoss()) for i in range(n)]
+    swarm = LockstepSwarm(cores, RUN_ID, _sizing(out, totals))
     for wf in World(sc).frames():
-        pvos = [
-            _send(out, c.on_sensors(m), keys.TOPIC_PVO, c.drone, totals)
-            for c, m in zip(cores, sensor_messages(wf), strict=True)
-        ]
-        for c in cores:
-            for p in pvos:
-                if isinstance(p, PvoMsg) and p.drone != c.drone:
-                    c.neighbours.on_pvo(p)
-        poses = []
-        for c in cores:
-            msg = c.front_end()
-            out.observed.append(int(np.count_nonzero(msg.observed)))
-            poses.append(_send(out, msg, keys.TOPIC_POSES, c.drone, totals))
-        for c in cores:
-            for p in poses:
-                if isinstance(p, PosesMsg) and p.drone != c.drone:
-                    c.neighbours.on_poses(p)
         rel = true_relative(truth_message(wf).poses_w)
-        for c in cores:
-            est = c.estimate().estimate.t_i_j
+        for c, f in zip(cores, swarm.frame(sensor_messages(wf)), strict=True):
+            est = f.output.estimate.t_i_j
             others = np.arange(n) != c.drone
             out.errors.append(np.linalg.norm(est[others] - rel[c.drone, others], axis=1))
-        for c in cores:
-            if state_due(wf.frame, c.drone):
-                _send(out, c.state(), keys.TOPIC_STATE, c.drone, totals)
     for k, enc in enumerate(WireEncoding):
-        state = out.topic_rate(enc, keys.TOPIC_STATE)
+        state = out.topic_rate(enc, Topic.STATE)
         out.per_agent[enc] = totals[k] / (frames / sc.rate_hz) + state
     return out
 
@@ -176,16 +163,16 @@ def payload_bytes(n: int, observed: float, enc: WireEncoding, frame_width: int) 
     if enc is WireEncoding.COMPACT:
         mask = _uint_width(n)
         return {
-            keys.TOPIC_PVO: head + _bin(12),
-            keys.TOPIC_POSES: head + mask + _uint_width(k) + 1 + 6 + 4.5 * m + m + 1.5 * k,
-            keys.TOPIC_STATE: head + mask + 1 + _bin(2 * k) + _bin(math.ceil(4.5 * k)) + _bin(k),
+            Topic.PVO: head + _bin(12),
+            Topic.POSES: head + mask + _uint_width(k) + 1 + 6 + 4.5 * m + m + 1.5 * k,
+            Topic.STATE: head + mask + 1 + _bin(2 * k) + _bin(math.ceil(4.5 * k)) + _bin(k),
         }
     d = 4 if enc is WireEncoding.FLOAT32 else 8
     ids = (1 if k <= 15 else 3) + k
     return {
-        keys.TOPIC_PVO: head + _bin(6 * d),
-        keys.TOPIC_POSES: head + ids + 2 * _bin(k * d) + _bin(3 * k * d) + _bin((k + 7) // 8) + 1,
-        keys.TOPIC_STATE: head + ids + 2 * _bin(3 * k * d) + _bin(k * d),
+        Topic.PVO: head + _bin(6 * d),
+        Topic.POSES: head + ids + 2 * _bin(k * d) + _bin(3 * k * d) + _bin((k + 7) // 8) + 1,
+        Topic.STATE: head + ids + 2 * _bin(3 * k * d) + _bin(k * d),
     }
 
 
@@ -195,7 +182,7 @@ def predicted(r: Run, enc: WireEncoding, frame_width: int = 1) -> float:
     sizes = payload_bytes(r.n, float(np.mean(r.observed)), enc, frame_width)
     out = 0.0
     for topic, payload in sizes.items():
-        per_s = r.rate_hz / (STATE_PERIOD_FRAMES if topic == keys.TOPIC_STATE else 1)
+        per_s = r.rate_hz / (STATE_PERIOD_FRAMES if topic == Topic.STATE else 1)
         out += per_s * (payload + TX_OVERHEAD_BYTES_PER_MSG)
     return out
 

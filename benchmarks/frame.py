@@ -6,11 +6,13 @@
     .venv/bin/python benchmarks/frame.py --matcher learned --sizes 16 --baseline
         # also the former back-end (exact SVD solver, neighbours' pair ranges), side by side
 
-Every drone runs the real agent code in one process (the offline driver's message flow);
-drone 0's stages are timed: prior propagation + matching (predict), the PGO (update),
-and message encode + decode. Prints medians and p99 in milliseconds. Single BLAS thread
-and glibc's malloc thresholds tuned (swarm_runtime.process), as in the agent processes;
-``--plain-malloc`` leaves malloc as it is, for a before/after figure.
+Every drone runs the real agent code in one process (agents.lockstep, the offline
+driver's message flow); drone 0's stages are timed: prior propagation + matching
+(predict), the PGO (update), and its messages through the wire codec (sensors, PVO,
+front end and, when due, state: encode + decode). Prints medians and p99 in
+milliseconds. Single BLAS thread and glibc's malloc thresholds tuned
+(swarm_runtime.process), as in the agent processes; ``--plain-malloc`` leaves malloc as
+it is, for a before/after figure.
 """
 
 from __future__ import annotations
@@ -20,15 +22,14 @@ from swarm_runtime.process import one_blas_thread
 one_blas_thread()  # before numpy is imported (swarm_runtime.process)
 
 import argparse  # noqa: E402
-import time  # noqa: E402
 from collections import defaultdict  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from agents.core import AgentCore  # noqa: E402
+from agents.lockstep import LockstepSwarm, through_wire  # noqa: E402
 from swarm_runtime.process import tune_allocator  # noqa: E402
 from swarm_runtime.scenario import scenario_from_dict  # noqa: E402
-from swarm_runtime.wire.messages import decode, encode  # noqa: E402
 from swarm_runtime.world import World  # noqa: E402
 from swarm_runtime.world.feed import sensor_messages  # noqa: E402
 
@@ -57,35 +58,14 @@ def run(
 ) -> dict[str, np.ndarray]:
     sc = scenario(n, frames, matcher, pgo)
     cores = [AgentCore(sc, i) for i in range(n)]  # type: ignore[arg-type]
+    wire = through_wire(sc.network.encoding)  # type: ignore[attr-defined]
+    swarm = LockstepSwarm(cores, "bench", lambda key, msg: (0, wire(key, msg)[1]))
     t: dict[str, list[float]] = defaultdict(list)
     for wf in World(sc).frames():  # type: ignore[arg-type]
-        msgs = sensor_messages(wf)
-        pvos = [decode(encode(c.on_sensors(m))) for c, m in zip(cores, msgs, strict=True)]
-        for c in cores:
-            for p in pvos:
-                if p.drone != c.drone:
-                    c.neighbours.on_pvo(p)  # type: ignore[arg-type]
-        poses = []
-        for c in cores:
-            a = time.perf_counter()
-            out = c.front_end()
-            b = time.perf_counter()
-            payload = encode(out)
-            dec = decode(payload)
-            e = time.perf_counter()
-            poses.append(dec)
-            if c.drone == 0:
-                t["predict"].append(b - a)
-                t["codec"].append(e - b)
-        for c in cores:
-            for p in poses:
-                if p.drone != c.drone:
-                    c.neighbours.on_poses(p)  # type: ignore[arg-type]
-        for c in cores:
-            a = time.perf_counter()
-            c.estimate()
-            if c.drone == 0:
-                t["pgo"].append(time.perf_counter() - a)
+        s = swarm.frame(sensor_messages(wf))[0].seconds  # drone 0's
+        t["predict"].append(s["share"])
+        t["pgo"].append(s["finish"])
+        t["codec"].append(s["post"])
     out = {k: np.array(v[2:]) * 1e3 for k, v in t.items()}  # skip the first (cold) frames
     out["total"] = out["predict"] + out["codec"] + out["pgo"]
     return out

@@ -57,8 +57,8 @@ import yaml
 from swarm_runtime.errors import LaunchError, MessageError, ScenarioError
 from swarm_runtime.net.transport import Bus, SessionConfig, free_tcp_port, open_session
 from swarm_runtime.scenario import apply_overrides, scenario_from_dict
-from swarm_runtime.wire import keys
-from swarm_runtime.wire.messages import TelemetryMsg, TruthMsg, decode
+from swarm_runtime.wire import TelemetryMsg, TruthMsg, decode, keys
+from swarm_runtime.wire.keys import Topic
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 RATE_HZ = 10.0  # the scenario rate (--rate)
@@ -150,7 +150,7 @@ class Timeline:
             msg = decode(payload)
         except MessageError:
             return
-        if topic == "truth" and isinstance(msg, TruthMsg):
+        if topic == Topic.TRUTH and isinstance(msg, TruthMsg):
             self.truth.setdefault(msg.frame, now)
         elif isinstance(msg, TelemetryMsg):
             self.telemetry.setdefault(msg.drone, {}).setdefault(msg.frame, now)
@@ -253,8 +253,8 @@ def _observe(
     with open_session(config) as zs:
         bus = Bus(zs)
         try:
-            bus.subscribe(keys.truth(run_id), "truth")
-            bus.subscribe(keys.telemetry_all(run_id), "telemetry")
+            bus.subscribe(keys.truth(run_id), Topic.TRUTH)
+            bus.subscribe(keys.telemetry_all(run_id), Topic.TELEMETRY)
             while proc.poll() is None and not end:
                 item = bus.get(0.05)
                 now = time.monotonic()

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import re
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -29,41 +30,45 @@ __all__ = [
 ]
 
 MatcherKind = Literal["none", "simple", "learned"]
-_ACCEPTED = '"none", "simple@T" with 0 < T < 1 (e.g. "simple@0.9"), or "learned"'
+_ACCEPTED = "'none', 'simple@T' with 0 < T < 1 (e.g. \"simple@0.9\"), or 'learned'"
+_THRESHOLD = re.compile(r"0?\.\d+")  # a decimal fraction in [0, 1)
+_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|[-+]?(nan|inf)", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
 class MatcherSpec:
-    """Parsed matcher choice; threshold is set only for kind "simple"."""
+    """Parsed matcher choice; threshold is set only for kind "simple". ``str()`` gives the
+    spec as it was written (normalized: stripped, lower case), e.g. "simple@0.99"."""
 
     kind: MatcherKind
     threshold: float | None = None
+    text: str = field(default="", compare=False)
+
+    def __str__(self) -> str:
+        return self.text or (self.kind if self.threshold is None else f"simple@{self.threshold}")
 
 
 def parse_matcher_spec(spec: str) -> MatcherSpec:
-    """Parse "none", "simple@T" (0 < T < 1) or "learned"; raise ValueError otherwise."""
-    text = spec.strip().lower()
-    if text == "none":
-        return MatcherSpec("none")
-    if text == "learned":
-        return MatcherSpec("learned")
-    head, sep, value = text.partition("@")
-    if head == "simple":
-        if not sep or not value:
-            raise ValueError(f"matcher spec {spec!r} lacks a threshold; accepted: {_ACCEPTED}")
-        try:
-            threshold = float(value)
-        except ValueError:
-            raise ValueError(
-                f"matcher spec {spec!r}: threshold {value!r} is not a number; accepted: {_ACCEPTED}"
-            ) from None
-        if not 0.0 < threshold < 1.0:
-            raise ValueError(
-                f"matcher spec {spec!r}: threshold {threshold} is outside (0, 1); "
-                f"accepted: {_ACCEPTED}"
-            )
-        return MatcherSpec("simple", threshold)
-    raise ValueError(f"unknown matcher spec {spec!r}; accepted: {_ACCEPTED}")
+    """Parse "none", "simple@T" (0 < T < 1, written "0.9" or ".9") or "learned", exactly as
+    written (no spaces, lower case); raise ValueError saying what is wrong otherwise."""
+    if spec in ("none", "learned"):
+        return MatcherSpec(spec, text=spec)  # type: ignore[arg-type]
+    head, sep, value = spec.partition("@") if isinstance(spec, str) else ("", "", "")
+    if head != "simple":
+        raise ValueError(f"unknown matcher spec {spec!r}; accepted: {_ACCEPTED}")
+    if not value:
+        raise ValueError(f"matcher spec {spec!r} lacks a threshold; accepted: {_ACCEPTED}")
+    if not _THRESHOLD.fullmatch(value):
+        what = "outside (0, 1)" if _NUMBER.fullmatch(value) else "not a number"
+        raise ValueError(
+            f"matcher spec {spec!r}: threshold {value!r} is {what}; accepted: {_ACCEPTED}"
+        )
+    threshold = float(value)
+    if not 0.0 < threshold < 1.0:
+        raise ValueError(
+            f"matcher spec {spec!r}: threshold {value!r} is outside (0, 1); accepted: {_ACCEPTED}"
+        )
+    return MatcherSpec("simple", threshold, spec)
 
 
 def build_matcher(spec: MatcherSpec, weights: str | None = None) -> Matcher:

@@ -112,9 +112,7 @@ def find_cases(scenario: Scenario) -> list[MatchCase]:
 
     matchers = {m: build_matcher(parse_matcher_spec(m)) for m in FRONT_ENDS}
     found = []
-    for rec in lockstep_front_ends(
-        scenario, lambda: build_matcher(parse_matcher_spec(scenario.matcher))
-    ):
+    for rec in lockstep_front_ends(scenario, lambda: build_matcher(scenario.matcher)):
         if rec.inp.n_detections == 0:
             continue
         res: dict[str, MatchResult] = {m: mt.match(rec.inp) for m, mt in matchers.items()}

@@ -2,7 +2,7 @@
 
 Per-pair errors come from the runs' ``estimates.csv`` through the report's loader and the
 estimator's metrics (:func:`swarm_runtime.report.load_run`,
-:func:`swarm_runtime.report.estimate_errors`, :func:`estimator.metrics.grouped_rmse`), the
+:func:`swarm_runtime.report.metrics.estimate_errors`, :func:`estimator.metrics.grouped_rmse`), the
 same code that writes each run's ``plots/rpe_pairs.png``.
 """
 
@@ -18,10 +18,12 @@ import numpy as np
 from estimator.metrics import grouped_rmse, rmse
 from swarm_runtime.bench.cases import MatchCase
 from swarm_runtime.bench.plan import FRONT_ENDS
-from swarm_runtime.report import RunData, drone_colour, estimate_errors, load_run, save_png
+from swarm_runtime.report import RunData, load_run
+from swarm_runtime.report.metrics import estimate_errors
+from swarm_runtime.report.plots import drone_colour, save_png
 from swarm_runtime.scenario import Scenario
+from swarm_runtime.scenario.formation import formation_poses_w, frame_times_s
 from swarm_runtime.world import World
-from swarm_runtime.world.trajectory import formation_poses_w, frame_times_s
 
 
 def pair_rmse(data: RunData) -> tuple[np.ndarray, float]:

@@ -42,9 +42,9 @@ def run_job(job: Job) -> JobOutcome:
     job.run_dir.mkdir(parents=True)
     (job.run_dir / JOB_FILE).write_text(json.dumps(job.identity, indent=2) + "\n", "utf-8")
     (job.run_dir / "scenario.yaml").write_text(dump_scenario(job.scenario), encoding="utf-8")
-    rec = run_offline(job.scenario, job.run_dir, job.method.pgo)
+    result = run_offline(job.scenario, job.run_dir, job.method.pgo)
     report = write_report(job.run_dir)
-    return JobOutcome(str(job.run_dir), report.metrics["rpe_rmse_m"], float(rec.info["wall_s"]))
+    return JobOutcome(str(job.run_dir), report.metrics.rpe_rmse_m, result.wall_s)
 
 
 @dataclass(frozen=True)

@@ -61,6 +61,13 @@ class GilbertElliott:
         return uniform_draw(self.seed + 3_333_333, src, dst, topic, frame) < p
 
 
+class NoLoss:
+    """A link that loses nothing (a rehearsal's, or a test's)."""
+
+    def dropped(self, src: int, dst: int, topic: str, frame: int) -> bool:
+        return False
+
+
 class LossModel:
     """Every network fault of a scenario, decided per (src, dst, topic, frame).
 

@@ -30,26 +30,16 @@ from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, free_tcp_po
 from swarm_runtime.process import PARENT_ENV, one_blas_thread
 from swarm_runtime.run.recorder import Recorder
 from swarm_runtime.run.recording import RECORDING_NAME, McapRecorder, recorded_key_exprs
+from swarm_runtime.run.result import RunResult
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.wire import keys
-from swarm_runtime.wire.messages import TelemetryMsg, TruthMsg, decode
+from swarm_runtime.wire import TelemetryMsg, TruthMsg, decode, keys
+from swarm_runtime.wire.keys import Topic
 from swarm_runtime.world.node import membership_schedule
 
 log = logging.getLogger(__name__)
 
 GRACE_S = 3.0  # [s] children get this long to exit by themselves after the end
 KILL_AFTER_S = 2.0  # [s] after SIGTERM, SIGKILL
-
-
-@dataclass(frozen=True)
-class RunResult:
-    """What ``swarm run`` produced."""
-
-    run_dir: Path
-    finished: bool
-    frames: int
-    wall_s: float
-    failures: tuple[str, ...] = ()
 
 
 @dataclass
@@ -61,11 +51,6 @@ class Child:
 
 class _InterruptedError(Exception):
     pass
-
-
-def default_run_dir(scenario: Scenario, root: Path = Path("runs")) -> Path:
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    return root / f"{scenario.name}-{stamp}"
 
 
 def _spawn(name: str, argv: list[str], log_dir: Path) -> Child:
@@ -251,8 +236,8 @@ def run_swarm(
         with open_session(router) as zs:
             bus = Bus(zs)
             try:
-                bus.subscribe(keys.truth(run_id), "truth")
-                bus.subscribe(keys.telemetry_all(run_id), "telemetry")
+                bus.subscribe(keys.truth(run_id), Topic.TRUTH)
+                bus.subscribe(keys.telemetry_all(run_id), Topic.TELEMETRY)
                 for key_expr in recorded_key_exprs(run_id) if tap is not None else ():
                     bus.subscribe(key_expr, "recorded")
                 sup.start()
@@ -342,4 +327,4 @@ def _record(rec: Recorder, tap: McapRecorder | None, item: Inbound) -> None:
         tap.write(item.key, item.payload, msg)
 
 
-__all__ = ["RunResult", "default_run_dir", "run_swarm", "stop_children"]
+__all__ = ["run_swarm", "stop_children"]

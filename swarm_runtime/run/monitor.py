@@ -17,8 +17,8 @@ import numpy as np
 from swarm_runtime.errors import MessageError
 from swarm_runtime.net.transport import Bus
 from swarm_runtime.run.recorder import true_relative
-from swarm_runtime.wire import keys
-from swarm_runtime.wire.messages import TelemetryMsg, TruthMsg, decode
+from swarm_runtime.wire import TelemetryMsg, TruthMsg, decode, keys
+from swarm_runtime.wire.keys import Topic
 
 WINDOW_S = 2.0  # [s] rates are averaged over this wall-clock window
 
@@ -56,8 +56,8 @@ class Monitor:
         self.lock = threading.Lock()
 
     def start(self) -> None:
-        self.bus.subscribe(keys.telemetry_all(self.run), "telemetry")
-        self.bus.subscribe(keys.truth(self.run), "truth")
+        self.bus.subscribe(keys.telemetry_all(self.run), Topic.TELEMETRY)
+        self.bus.subscribe(keys.truth(self.run), Topic.TRUTH)
         self.bus.watch_liveliness(keys.alive_all(self.run), self._on_alive)
 
     def _on_alive(self, key: str, alive: bool) -> None:

@@ -3,7 +3,9 @@
 The recorder joins each agent's telemetry with the frame's ground truth (which only the
 simulator and the recorder ever see) and appends rows as frames complete, so a crashed run
 leaves readable files. ``run.json`` is rewritten atomically at start and at the end.
-Columns are documented in :mod:`swarm_runtime.report`, which reads them.
+Columns are documented in docs/architecture.md; frames.csv has one column per telemetry
+counter (the ``column`` of its declaration in :class:`~swarm_runtime.wire.TelemetryMsg`).
+:mod:`swarm_runtime.report` reads them.
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ import numpy as np
 from estimator.geometry import so3_exp
 from swarm_runtime.net.metering import OVERHEAD_MODEL
 from swarm_runtime.scenario import Scenario, dump_scenario
-from swarm_runtime.wire.messages import TelemetryMsg, TruthMsg
+from swarm_runtime.wire import TelemetryMsg, TruthMsg
+from swarm_runtime.wire.fields import counters
 
 ESTIMATE_COLUMNS = [
     "frame",
@@ -40,17 +43,8 @@ ESTIMATE_COLUMNS = [
     "visible",
 ]
 COMM_COLUMNS = ["second", "agent", "topic", "tx_bytes", "tx_msgs", "rx_bytes", "rx_msgs"]
-FRAME_COLUMNS = [
-    "frame",
-    "agent",
-    "latency_ms",
-    "rejected",
-    "stale",
-    "dropped",
-    "late",
-    "deadline_misses",
-    "pgo_skipped",
-]
+COUNTERS = tuple(counters(TelemetryMsg).items())  # name -> declaration (with its column)
+FRAME_COLUMNS = ["frame", "agent", "latency_ms", *(str(spec.column) for _, spec in COUNTERS)]
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
@@ -79,7 +73,7 @@ class Recorder:
             "scenario": scenario.name,
             "drones": scenario.n_drones,
             "frames": scenario.n_frames,
-            "matcher": scenario.matcher,
+            "matcher": str(scenario.matcher),
             "pgo": pgo,
             "seed": scenario.seed,
             "mode": scenario.mode,
@@ -167,12 +161,7 @@ class Recorder:
                 tel.frame,
                 i,
                 f"{tel.latency_ms:.3f}",
-                tel.rejected,
-                tel.missing,
-                tel.dropped,
-                tel.late,
-                tel.deadline_misses,
-                tel.pgo_skipped,
+                *(getattr(tel, name) for name, _ in COUNTERS),
             ]
         )
         second = int(tel.frame // self.scenario.rate_hz)

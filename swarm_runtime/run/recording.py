@@ -3,7 +3,7 @@
 One channel per Zenoh key (``sim/<run>/drone/<i>/sensors``, ``sim/<run>/truth``,
 ``swarm/<run>/drone/<i>/{pvo,poses,state}``, ``tele/<run>/drone/<i>/frame``), message
 encoding ``msgpack``: every message is the exact wire payload that
-:func:`swarm_runtime.wire.messages.encode` produced. One schema per message kind, schema
+:func:`swarm_runtime.wire.encode` produced. One schema per message kind, schema
 encoding ``swarm-fields+json``: a short JSON description of the decoded fields (shape,
 unit, frame). The resolved scenario is the attachment ``scenario.yaml``; run facts are the
 metadata record ``swarm.run``. docs/recording.md has the whole layout.
@@ -38,10 +38,11 @@ from mcap.records import Attachment, Channel, Footer, Header, McapRecord, Messag
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 
+from swarm_runtime import wire
 from swarm_runtime.errors import MessageError, SwarmError
 from swarm_runtime.scenario import Scenario, dump_scenario, scenario_from_dict
 from swarm_runtime.wire import keys
-from swarm_runtime.wire import messages as wire
+from swarm_runtime.wire.fields import field_docs
 from swarm_runtime.world.feed import FeedFrame
 
 log = logging.getLogger(__name__)
@@ -58,68 +59,16 @@ INDEXES = IndexType.CHUNK | IndexType.ATTACHMENT | IndexType.METADATA
 # what a truncated tail raises while it is parsed: short reads, a cut zstd frame, a CRC
 _TRUNCATION_ERRORS = (McapError, ValueError, struct.error, zstandard.ZstdError)
 
-# Decoded fields of each recorded message kind: name -> shape, unit, frame. A test checks
-# these names against the message dataclasses, so the two cannot drift apart.
-FIELDS: dict[type, dict[str, str]] = {
-    wire.SensorsMsg: {
-        "frame": "int, frame index k",
-        "time_s": "float, k / rate_hz [s]",
-        "drone": "int, the observer i",
-        "pvo": "(6,) body-frame increment dT_i [rotvec rad, t m]",
-        "range_ids": "(K,) int, drones ranged by UWB",
-        "ranges_m": "(K,) UWB ranges [m]",
-        "bearings": "(D, 3) anonymous unit bearings [observer body frame]",
-    },
-    wire.TruthMsg: {
-        "frame": "int, frame index k",
-        "time_s": "float, k / rate_hz [s]",
-        "poses_w": "(N, 6) true poses T_W_i [rotvec rad, position m; world frame]",
-        "labels": "N lists (D_i,) int, true id of each detection of drone i, -1 = fake",
-    },
-    wire.PvoMsg: {
-        "frame": "int, frame index k",
-        "drone": "int, the sender i",
-        "pvo": "(6,) odometry increment [rotvec rad, t m; sender body frame at k-1]",
-    },
-    wire.PosesMsg: {
-        "frame": "int, frame index k",
-        "drone": "int, the sender i",
-        "ids": "(K,) int, targets j",
-        "t": "(K, 3) front-end t_i_j [m; sender body frame]",
-        "var": "(K,) isotropic variance [m^2]",
-        "observed": "(K,) or (0,) bool, target matched to a detection this frame",
-        "ranges_m": "(K,) or (0,) sender's UWB range to each target [m], -1 = none",
-    },
-    wire.StateMsg: {
-        "frame": "int, frame index k",
-        "drone": "int, the sender i",
-        "ids": "(K,) int, targets j",
-        "rotvec": "(K, 3) rotation of each target [rad; sender body frame]",
-        "t": "(K, 3) t_i_j [m; sender body frame]",
-        "var": "(K,) isotropic position variance [m^2]",
-    },
-    wire.TelemetryMsg: {
-        "frame": "int, frame index k",
-        "drone": "int, the observer i",
-        "t_est": "(N, 3) estimated t_i_j for every j, 0 for i [m; i's body frame]",
-        "var": "(N,) isotropic variance of t_est [m^2]",
-        "assignment": "(N,) int, detection matched to each j, -1 = none",
-        "latency_ms": "float, compute time of the frame [ms]",
-        "comm": "topic -> [tx bytes, tx msgs, rx bytes, rx msgs] of the frame",
-        "rejected": "int, malformed payloads dropped (cumulative)",
-        "missing": "int, neighbours with stale odometry",
-        "dropped": "int, messages dropped by injected faults (cumulative)",
-        "late": "int, neighbour messages that came after their frame (cumulative)",
-        "deadline_misses": (
-            "int, realtime frames cut short by the next one or finished more than a period "
-            "after their sensors arrived (cumulative)"
-        ),
-        "pgo_skipped": (
-            "int, realtime PGO frames finished without it: not the agent's turn, behind, or "
-            "short of time (cumulative)"
-        ),
-    },
-}
+# The recorded kinds (control messages are not recorded); each one's schema is written
+# from its declaration (swarm_runtime.wire.messages).
+RECORDED = (
+    wire.SensorsMsg,
+    wire.TruthMsg,
+    wire.PvoMsg,
+    wire.PosesMsg,
+    wire.StateMsg,
+    wire.TelemetryMsg,
+)
 
 
 class RecordingError(SwarmError):
@@ -129,18 +78,17 @@ class RecordingError(SwarmError):
 def recorded_key_exprs(run_id: str) -> tuple[str, ...]:
     """Key expressions a networked recorder subscribes to besides truth and telemetry:
     every drone's sensors and every inter-agent topic (``swarm/<run>/drone/*/<topic>``)."""
-    sensors_all = keys.sensors(run_id, 0).replace("/0/", "/*/")
-    return (sensors_all, *(keys.swarm_all(run_id, topic) for topic in keys.LOAD_TOPICS))
+    return (keys.sensors_all(run_id), *(keys.swarm_all(run_id, t) for t in keys.LOAD_TOPICS))
 
 
 def schema_json(kind: type) -> bytes:
     """The JSON description stored as the MCAP schema of one message kind."""
     doc = {
         "kind": kind.__name__,
-        "wire": "msgpack array from swarm_runtime.wire.messages.encode; decode with "
-        "swarm_runtime.wire.messages.decode",
+        "wire": "msgpack array from swarm_runtime.wire.encode; decode with "
+        "swarm_runtime.wire.decode",
         "wire_schema_version": wire.SCHEMA_VERSION,
-        "fields": FIELDS[kind],
+        "fields": field_docs(kind),
     }
     return json.dumps(doc, separators=(",", ":")).encode()
 
@@ -165,7 +113,7 @@ class McapRecorder:
             "drones": str(scenario.n_drones),
             "rate_hz": repr(scenario.rate_hz),
             "seed": str(scenario.seed),
-            "matcher": scenario.matcher,
+            "matcher": str(scenario.matcher),
             "pgo": str(scenario.pgo.enabled).lower(),
             "started_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         }
@@ -182,7 +130,7 @@ class McapRecorder:
         Flushes the previous frame's chunk when ``msg`` belongs to a later frame. Kinds
         without a schema (control messages) are not recorded.
         """
-        if type(msg) not in FIELDS:
+        if type(msg) not in RECORDED:
             return
         if msg.frame > self._frame:
             if self._frame >= 0:

@@ -13,18 +13,19 @@ from __future__ import annotations
 
 import logging
 import sys
-import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from swarm_runtime.net.transport import SessionConfig
-from swarm_runtime.run.launch import RunResult, run_swarm
 from swarm_runtime.run.offline import run_offline
-from swarm_runtime.run.recorder import Recorder
 from swarm_runtime.run.recording import Recording
+from swarm_runtime.run.result import OnProgress, RunResult
 from swarm_runtime.scenario import Scenario, apply_overrides, dump_scenario, scenario_from_dict
 from swarm_runtime.world.feed import FeedFrame
-from swarm_runtime.world.node import WorldStats, run_world
+
+if TYPE_CHECKING:
+    from swarm_runtime.net.transport import SessionConfig
+    from swarm_runtime.world.node import WorldStats
 
 log = logging.getLogger(__name__)
 
@@ -36,17 +37,12 @@ def replay_scenario(recording: Recording, overrides: list[str]) -> Scenario:
     return scenario_from_dict(apply_overrides(data, overrides, origin), origin)
 
 
-def default_replay_dir(scenario: Scenario, root: Path = Path("runs")) -> Path:
-    """``runs/<name>-replay-<time>``."""
-    return root / f"{scenario.name}-replay-{time.strftime('%Y%m%d-%H%M%S')}"
-
-
 def replay(
     recording: Recording,
     scenario: Scenario,
     run_dir: Path,
     offline: bool,
-    on_progress: Callable[[Recorder, int], None] | None = None,
+    on_progress: OnProgress | None = None,
 ) -> RunResult:
     """Re-estimate ``recording`` with ``scenario`` (see :func:`replay_scenario`).
 
@@ -56,15 +52,10 @@ def replay(
     scenario_file = run_dir / "scenario.yaml"
     scenario_file.write_text(dump_scenario(scenario), encoding="utf-8")
     if offline:
-        t0 = time.perf_counter()
-
-        def on_frame(frame: int, rec: Recorder) -> None:
-            if on_progress is not None:
-                on_progress(rec, frame + 1)
-
         pgo = scenario.pgo.enabled
-        run_offline(scenario, run_dir, pgo, on_frame=on_frame, feed=recording.frames)
-        return RunResult(run_dir, True, len(recording.frames), time.perf_counter() - t0)
+        return run_offline(scenario, run_dir, pgo, on_progress=on_progress, feed=recording.frames)
+    from swarm_runtime.run.launch import run_swarm  # imports Zenoh
+
     feeder = [sys.executable, "-m", "swarm_runtime.cli", "feed", str(recording.path.resolve())]
     feeder += ["--scenario", str(scenario_file)]
     return run_swarm(scenario, scenario_file, run_dir, on_progress, feeder_argv=feeder)
@@ -75,4 +66,6 @@ def run_feeder(
 ) -> WorldStats:
     """Publish recorded frames to the agents as the world process does, then ``end``
     (:func:`~swarm_runtime.world.node.run_world` with the frames given)."""
+    from swarm_runtime.world.node import run_world  # imports Zenoh
+
     return run_world(scenario, session, run_id, frames)

@@ -23,9 +23,11 @@ from typing import Any
 import numpy as np
 
 from agents.core import AgentCore
+from agents.lockstep import LockstepSwarm
 from estimator.geometry import so3_exp
 from estimator.matching.base import Matcher, MatchInput, MatchResult
 from estimator.matching.features import FrameFeatures, frame_features
+from swarm_runtime.faults.links import NoLoss
 from swarm_runtime.scenario import Scenario, scenario_from_dict
 from swarm_runtime.world import World
 from swarm_runtime.world.feed import sensor_messages
@@ -194,24 +196,15 @@ def lockstep_front_ends(scenario: Scenario, make: Callable[[], Matcher]) -> list
     AgentCore code as in ``swarm run``. Returns every matcher call with its ground truth.
     """
     n = scenario.n_drones
-    cores = [AgentCore(scenario, i, pgo=True) for i in range(n)]
+    cores = [AgentCore(scenario, i, pgo=True, loss=NoLoss()) for i in range(n)]
     taps = [_Tap(make()) for _ in range(n)]
     for core, tap in zip(cores, taps, strict=True):
         core.estimator.matcher = tap
+    swarm = LockstepSwarm(cores, "training")
     out: list[FrontEndRecord] = []
     for wf in World(scenario).frames():
         rel = relative_in_body(wf.poses_w)
-        pvos = [core.on_sensors(m) for core, m in zip(cores, sensor_messages(wf), strict=True)]
-        for core in cores:
-            for msg in pvos:
-                if msg.drone != core.drone:
-                    core.neighbours.on_pvo(msg)
-        poses = [core.front_end() for core in cores]
-        for core in cores:
-            for pm in poses:
-                if pm.drone != core.drone:
-                    core.neighbours.on_poses(pm)
-            core.estimate()
+        swarm.frame(sensor_messages(wf))
         for i, tap in enumerate(taps):
             if tap.last is None:
                 continue

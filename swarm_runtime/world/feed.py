@@ -9,7 +9,7 @@ import numpy as np
 
 from estimator.geometry import rotvec_of
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.wire.messages import SensorsMsg, TruthMsg
+from swarm_runtime.wire import SensorsMsg, TruthMsg
 from swarm_runtime.world import World, WorldFrame
 
 

@@ -16,7 +16,7 @@ import logging
 import numpy as np
 
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.world.trajectory import formation_poses_w, frame_times_s
+from swarm_runtime.scenario.formation import formation_poses_w, frame_times_s
 
 logger = logging.getLogger(__name__)
 

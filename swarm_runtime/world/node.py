@@ -20,8 +20,8 @@ from swarm_runtime.errors import LaunchError, MessageError
 from swarm_runtime.net.transport import Bus, SessionConfig, open_session
 from swarm_runtime.process import ParentWatch
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.wire import keys
-from swarm_runtime.wire.messages import ControlMsg, TelemetryMsg, decode, encode
+from swarm_runtime.wire import ControlMsg, TelemetryMsg, decode, encode, keys
+from swarm_runtime.wire.keys import Topic
 from swarm_runtime.world.feed import FeedFrame, world_feed
 
 log = logging.getLogger(__name__)
@@ -117,7 +117,7 @@ def run_world(
         try:
             live = _Liveness(n)
             bus.watch_liveliness(keys.alive_all(run_id), live.on_change)
-            bus.subscribe(keys.telemetry_all(run_id), "telemetry")
+            bus.subscribe(keys.telemetry_all(run_id), Topic.TELEMETRY)
             late = {j.drone for j in sc.faults.late_joins}
             wait_for_agents(live, n - len(late), sc.network.start_timeout_s)
             bus.declare_publisher(keys.truth(run_id))
@@ -139,9 +139,9 @@ def run_world(
                     # the first frame is computed only now (the forest, the first ray
                     # casts: tens of ms); a clock started before it squeezed frames 0-2
                     t0 = time.monotonic() - k * sc.dt_s
-                bus.put(keys.truth(run_id), encode(ff.truth), "truth", metered=False)
+                bus.put(keys.truth(run_id), encode(ff.truth), Topic.TRUTH, metered=False)
                 for msg in ff.sensors:
-                    bus.put(keys.sensors(run_id, msg.drone), encode(msg), keys.TOPIC_SENSORS)
+                    bus.put(keys.sensors(run_id, msg.drone), encode(msg), Topic.SENSORS)
                 if sc.mode == "lockstep":
                     if not _barrier(bus, live, done, k, sc.network.lockstep_timeout_s):
                         stats.barrier_timeouts += 1
@@ -155,7 +155,7 @@ def run_world(
                 stats.frames += 1
             if sc.mode == "realtime":
                 time.sleep(1.5)  # quiet before the end: links idle, counters settle
-            bus.put(keys.control(run_id), encode(ControlMsg("end", stats.frames)), "control")
+            bus.put(keys.control(run_id), encode(ControlMsg("end", stats.frames)), Topic.CONTROL)
             time.sleep(0.2)
         finally:
             bus.close()

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_runtime.scenario import Scenario, UwbFault
+from swarm_runtime.scenario.formation import formation_poses_w, frame_times_s
 from swarm_runtime.world.forest import make_obstacles
 from swarm_runtime.world.sensors import detections, pvo_increments, uwb_ranges
-from swarm_runtime.world.trajectory import formation_poses_w, frame_times_s
 from swarm_runtime.world.visibility import blocked_matrix, visible_matrix
 
 STREAMS = ("forest", "pvo", "uwb", "camera", "faults")  # order of the spawned seed sequences

@@ -10,8 +10,8 @@ from agents.pacing import STRIDE_START
 from swarm_runtime.net.metering import Meter
 from swarm_runtime.net.transport import Inbound
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.wire import keys
-from swarm_runtime.wire.messages import PvoMsg, SensorsMsg, decode, encode
+from swarm_runtime.wire import PvoMsg, SensorsMsg, decode, encode, keys
+from swarm_runtime.wire.keys import Topic
 
 
 class _Bus:
@@ -35,12 +35,12 @@ def _sensors(frame: int, drone: int = 0) -> Inbound:
         ranges_m=np.zeros(0),
         bearings=np.zeros((0, 3)),
     )
-    return Inbound(keys.sensors("r", drone), keys.TOPIC_SENSORS, encode(msg))
+    return Inbound(keys.sensors("r", drone), Topic.SENSORS, encode(msg))
 
 
 def _pvo(frame: int, drone: int) -> Inbound:
     msg = PvoMsg(frame=frame, drone=drone, pvo=np.full(6, 0.01))
-    return Inbound(keys.swarm("r", drone, keys.TOPIC_PVO), keys.TOPIC_PVO, encode(msg))
+    return Inbound(keys.swarm("r", drone, Topic.PVO), Topic.PVO, encode(msg))
 
 
 class _BusWithQueue(_Bus):
@@ -49,7 +49,7 @@ class _BusWithQueue(_Bus):
         self.sensors_pending = pending
 
     def pending(self, topic: str) -> int:
-        return self.sensors_pending if topic == keys.TOPIC_SENSORS else 0
+        return self.sensors_pending if topic == Topic.SENSORS else 0
 
 
 @pytest.mark.parametrize(
@@ -72,8 +72,8 @@ def test_the_pgo_is_skipped_only_behind_in_realtime(
     agent._dispatch(_sensors(1))
     agent._finish_phase(force=True)  # pvo -> poses: the front end runs
     agent._finish_phase(force=True, behind=behind)  # poses -> idle: PGO or not
-    assert agent._phase == "idle" and agent.stats.frames == 1
-    assert agent.stats.pgo_skipped == int(skipped)
+    assert agent.core.phase == "idle" and agent.counters.frames == 1
+    assert agent.counters.pgo_skipped == int(skipped)
     tel = [decode(p) for _, p, topic in agent.bus.puts if topic == "telemetry"]  # type: ignore[attr-defined]
     assert len(tel) == 1 and tel[0].pgo_skipped == int(skipped)  # type: ignore[union-attr]
 
@@ -90,10 +90,10 @@ def test_a_pgo_predicted_to_end_past_the_period_is_skipped_and_the_prediction_de
     agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
     agent.pacer.stride = 1  # every frame is a PGO turn
     _one_frame(agent)
-    assert agent.stats.pgo_skipped == 0 and agent.pacer.measured
+    assert agent.counters.pgo_skipped == 0 and agent.pacer.measured
     agent.pacer.wall_s = 10.0 * sc.dt_s  # predicted to take ten periods
     _one_frame(agent)
-    assert agent.stats.pgo_skipped == 1
+    assert agent.counters.pgo_skipped == 1
     assert agent.pacer.wall_s == pytest.approx(9.0 * sc.dt_s)  # lowered, to retry later
     assert agent.pacer.stride == 2  # and the agent runs its PGO on fewer frames
 
@@ -103,17 +103,17 @@ def test_a_late_frame_widens_the_stride_and_pgos_in_time_narrow_it() -> None:
     agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
     assert agent.pacer.stride == STRIDE_START
     _one_frame(agent, late_s=2.0 * sc.dt_s)  # frame 0, a PGO turn: already too late
-    assert agent.stats.deadline_misses == 1 and agent.stats.pgo_skipped == 1
+    assert agent.counters.deadline_misses == 1 and agent.counters.pgo_skipped == 1
     assert agent.pacer.stride == STRIDE_START + 1
-    agent.stats.pgo_skipped = 0
+    agent.counters.pgo_skipped = 0
     ran = []
     while agent.pacer.stride > 1 and agent.core.frame < 40:
-        before = agent.stats.pgo_skipped
+        before = agent.counters.pgo_skipped
         _one_frame(agent)
-        ran.append(agent.stats.pgo_skipped == before)
+        ran.append(agent.counters.pgo_skipped == before)
     assert agent.pacer.stride == 1  # narrowed one step per PGO that ended in time
     assert sum(ran) == STRIDE_START  # 5 -> 4 -> 3 -> 2 -> 1
-    assert agent.stats.pgo_skipped == len(ran) - STRIDE_START  # the frames between turns
+    assert agent.counters.pgo_skipped == len(ran) - STRIDE_START  # the frames between turns
 
 
 def test_lockstep_runs_every_pgo_whatever_the_stride() -> None:
@@ -121,7 +121,7 @@ def test_lockstep_runs_every_pgo_whatever_the_stride() -> None:
     agent = Agent(sc, 1, _BusWithQueue(0), "r")  # type: ignore[arg-type]
     for _ in range(6):
         _one_frame(agent, late_s=2.0 * sc.dt_s)
-    assert agent.stats.pgo_skipped == 0 and agent.pacer.stride == STRIDE_START
+    assert agent.counters.pgo_skipped == 0 and agent.pacer.stride == STRIDE_START
 
 
 @pytest.mark.parametrize(("mode", "missed"), [("realtime", 1), ("lockstep", 0)])
@@ -131,9 +131,9 @@ def test_a_frame_finished_more_than_a_period_late_is_a_deadline_miss(
     sc = load_scenario("scenarios/forest-8.yaml", [f"mode={mode}"])
     agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
     _one_frame(agent)
-    assert agent.stats.deadline_misses == 0
+    assert agent.counters.deadline_misses == 0
     _one_frame(agent, late_s=2.0 * sc.dt_s)
-    assert agent.stats.deadline_misses == missed
+    assert agent.counters.deadline_misses == missed
 
 
 def test_realtime_waits_end_at_fractions_of_the_period_after_the_sensors_arrived() -> None:
@@ -160,7 +160,7 @@ def test_pgo_frames_are_staggered_over_the_swarm() -> None:
         assert sum(due) == 2 and [i for i, d in enumerate(due) if d] == [
             i for i in range(8) if (frame + i) % 4 == 0
         ]
-    assert all(a.stats.pgo_skipped == 0 for a in agents)
+    assert all(a.counters.pgo_skipped == 0 for a in agents)
 
 
 def test_full_states_are_broadcast_every_10th_frame_staggered_by_drone() -> None:
@@ -171,7 +171,7 @@ def test_full_states_are_broadcast_every_10th_frame_staggered_by_drone() -> None
         for _ in range(25):
             _one_frame(agent)
             puts = agent.bus.puts  # type: ignore[attr-defined]
-            if any(topic == keys.TOPIC_STATE for _, _, topic in puts):
+            if any(topic == Topic.STATE for _, _, topic in puts):
                 frames.append(agent.core.frame)
             puts.clear()
         assert frames == [drone, drone + 10, drone + 20]

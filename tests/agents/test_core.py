@@ -7,12 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.core import AgentCore, estimator_config, initial_state, max_nfev
+from agents.core import AgentCore
 from agents.neighbours import NeighbourTable
+from agents.settings import estimator_config, initial_state, max_nfev
 from swarm_runtime.report import write_report
 from swarm_runtime.run.offline import run_offline
 from swarm_runtime.scenario import load_scenario, scenario_from_dict
-from swarm_runtime.wire.messages import PosesMsg, PvoMsg, SensorsMsg
+from swarm_runtime.wire import PosesMsg, PvoMsg, SensorsMsg
 
 
 def _scenario(**kw: object) -> object:
@@ -52,12 +53,12 @@ def test_agent_core_frame_cycle_shapes() -> None:
         ranges_m=np.array([4.0, 5.0]),
         bearings=np.zeros((0, 3)),
     )
-    pvo = core.on_sensors(msg)
+    pvo = core.start(msg)
     assert pvo.frame == 0 and pvo.drone == 0
-    poses = core.front_end()
+    poses = core.share()
     assert isinstance(poses, PosesMsg) and list(poses.ids) == [1, 2, 3]
     assert not poses.observed.any()  # no detections: nothing observed
-    est = core.estimate().estimate
+    est = core.finish().estimate
     assert est.T_i_j.shape == (4, 4, 4) and est.assignment[0] == -1
 
 
@@ -76,7 +77,7 @@ def test_matcher_none_is_pure_propagation(tmp_path: Path) -> None:
     sc = _scenario(matcher="none")
     rec = run_offline(sc, tmp_path / "n", pgo=True)
     m = write_report(rec.run_dir).metrics
-    assert m["match"] is None and m["rpe_rmse_m"] > 0
+    assert m.match is None and m.rpe_rmse_m is not None and m.rpe_rmse_m > 0
 
 
 def test_recorder_rows_match_their_header(tmp_path: Path) -> None:

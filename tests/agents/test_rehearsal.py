@@ -8,13 +8,13 @@ import numpy as np
 from agents.core import AgentCore
 from agents.rehearsal import planned_sensors, rehearse
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.world.trajectory import planned_initial_poses
+from swarm_runtime.scenario.formation import takeoff_poses
 
 
 def test_planned_sensors_are_the_take_off_plan_seen_from_the_drone() -> None:
     sc = load_scenario("scenarios/forest-8.yaml")
     msg = planned_sensors(sc, 2, frame=3)
-    T_W = planned_initial_poses(sc)
+    T_W = takeoff_poses(sc)
     others = [j for j in range(sc.n_drones) if j != 2]
     assert msg.frame == 3 and msg.drone == 2 and np.array_equal(msg.pvo, np.zeros(6))
     assert list(msg.range_ids) == others

@@ -205,8 +205,6 @@ def test_null_matcher_matches_nothing() -> None:
         ("learned", MatcherSpec("learned")),
         ("simple@0.9", MatcherSpec("simple", 0.9)),
         ("simple@.99", MatcherSpec("simple", 0.99)),
-        (" Simple@0.5 ", MatcherSpec("simple", 0.5)),
-        ("NONE", MatcherSpec("none")),
     ],
 )
 def test_parse_accepted(text: str, spec: MatcherSpec) -> None:
@@ -227,6 +225,8 @@ def test_parse_accepted(text: str, spec: MatcherSpec) -> None:
         ("greedy", "unknown matcher spec"),
         ("", "unknown matcher spec"),
         ("learned@0.5", "unknown matcher spec"),
+        (" simple@0.5", "unknown matcher spec"),  # exactly as written: no spaces,
+        ("NONE", "unknown matcher spec"),  # lower case
     ],
 )
 def test_parse_rejected_with_helpful_message(text: str, hint: str) -> None:

@@ -19,8 +19,8 @@ from hypothesis import strategies as st
 from swarm_runtime.errors import MessageError
 from swarm_runtime.net.transport import SessionConfig, free_tcp_port, open_session
 from swarm_runtime.run.launch import Child, stop_children
-from swarm_runtime.wire import keys
-from swarm_runtime.wire.messages import PosesMsg, PvoMsg, SensorsMsg, TelemetryMsg, decode, encode
+from swarm_runtime.wire import PosesMsg, PvoMsg, SensorsMsg, TelemetryMsg, decode, encode, keys
+from swarm_runtime.wire.keys import Topic
 
 pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
 RUN = "fuzz"
@@ -50,9 +50,9 @@ VALID = [
 ]
 TARGET_KEYS = [
     keys.sensors(RUN, 0),
-    keys.swarm(RUN, 1, keys.TOPIC_PVO),
-    keys.swarm(RUN, 1, keys.TOPIC_POSES),
-    keys.swarm(RUN, 1, keys.TOPIC_STATE),
+    keys.swarm(RUN, 1, Topic.PVO),
+    keys.swarm(RUN, 1, Topic.POSES),
+    keys.swarm(RUN, 1, Topic.STATE),
     keys.control(RUN),
 ]
 

@@ -89,7 +89,7 @@ def test_interrupt_stops_every_child_within_5_s(tmp_path: Path, sig: signal.Sign
             proc.wait()
         _kill_leftovers(_children_of_run(run_dir))
     report = write_report(run_dir)  # what was written stays readable
-    assert report.metrics["frames"] > 0 and report.metrics["finished"] is False
+    assert report.document["frames"] > 0 and report.document["finished"] is False
 
 
 def test_sigkill_of_the_launcher_leaves_no_orphan(tmp_path: Path) -> None:
@@ -108,7 +108,7 @@ def test_sigkill_of_the_launcher_leaves_no_orphan(tmp_path: Path) -> None:
             proc.wait()
         _kill_leftovers(_children_of_run(run_dir))
     report = write_report(run_dir)
-    assert report.metrics["frames"] > 0
+    assert report.document["frames"] > 0
 
 
 RESTART = """

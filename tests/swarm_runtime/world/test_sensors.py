@@ -6,13 +6,13 @@ import numpy as np
 
 from estimator.geometry import make_pose, so3_log
 from swarm_runtime.scenario import CameraConfig, PvoConfig, UwbConfig
+from swarm_runtime.scenario.formation import rotation_ypr
 from swarm_runtime.world.sensors import (
     detections,
     pvo_increments,
     sample_fov_cap,
     uwb_ranges,
 )
-from swarm_runtime.world.trajectory import rotation_ypr
 from swarm_runtime.world.visibility import in_fov, relative_in_body
 
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from estimator.geometry import make_pose
 from swarm_runtime.scenario import CameraConfig, LedConfig
-from swarm_runtime.world.trajectory import rotation_ypr
+from swarm_runtime.scenario.formation import rotation_ypr
 from swarm_runtime.world.visibility import (
     blocked_matrix,
     in_fov,

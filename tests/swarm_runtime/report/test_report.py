@@ -13,13 +13,8 @@ import numpy as np
 import pytest
 
 from swarm_runtime.errors import ReportError
-from swarm_runtime.report import (
-    ESTIMATE_COLUMNS,
-    build_report,
-    format_summary,
-    read_table,
-    write_report,
-)
+from swarm_runtime.report import build_report, format_summary, write_report
+from swarm_runtime.report.tables import ESTIMATE_COLUMNS, read_table
 
 EST_HEADER = [
     "frame", "time_s", "observer", "target", "est_x", "est_y", "est_z",
@@ -111,14 +106,14 @@ def run_dir(tmp_path: Path) -> Path:
 
 
 def test_rpe_exact_overall_and_per_drone(run_dir: Path) -> None:
-    m = build_report(run_dir).metrics
+    m = build_report(run_dir).document
     assert m["frames"] == 3
     assert m["rpe_rmse_m"] == pytest.approx(math.sqrt((3 * 4.0 + 2 * 1.0) / 6))
     assert m["rpe_rmse_m_per_drone"] == pytest.approx({"0": 2.0, "1": math.sqrt(2.0 / 3.0)})
 
 
 def test_match_scores_hand_made(run_dir: Path) -> None:
-    match = build_report(run_dir).metrics["match"]
+    match = build_report(run_dir).document["match"]
     # tp: (0,1)f0, (1,0)f0, (1,0)f2; fp: (0,1)f1; fn: (0,1)f1, (0,1)f2
     assert (match["tp"], match["fp"], match["fn"]) == (3, 1, 2)
     assert match["precision"] == pytest.approx(0.75)
@@ -127,11 +122,11 @@ def test_match_scores_hand_made(run_dir: Path) -> None:
 
 
 def test_match_is_null_for_matcher_none(tmp_path: Path) -> None:
-    assert build_report(write_run(tmp_path / "r", matcher="none")).metrics["match"] is None
+    assert build_report(write_run(tmp_path / "r", matcher="none")).document["match"] is None
 
 
 def test_comm_rates_hand_made(run_dir: Path) -> None:
-    comm = build_report(run_dir).metrics["comm"]
+    comm = build_report(run_dir).document["comm"]
     a0, a1 = comm["per_agent"]["0"], comm["per_agent"]["1"]
     assert a0["tx_bytes_per_s"] == pytest.approx(300.0)  # (3*100 + 3*200) / 3 s
     assert a0["rx_bytes_per_s"] == pytest.approx(150.0)
@@ -148,7 +143,7 @@ def test_comm_rates_hand_made(run_dir: Path) -> None:
 
 
 def test_latency_stale_wall(run_dir: Path) -> None:
-    m = build_report(run_dir).metrics
+    m = build_report(run_dir).document
     lat = np.arange(1.0, 7.0)
     assert m["latency_ms"]["p50"] == pytest.approx(3.5)
     assert m["latency_ms"]["p99"] == pytest.approx(float(np.percentile(lat, 99)))
@@ -161,7 +156,7 @@ def test_latency_stale_wall(run_dir: Path) -> None:
 
 
 def test_realtime_factor_null_without_wall(tmp_path: Path) -> None:
-    m = build_report(write_run(tmp_path / "r", wall_s=None, finished=False)).metrics
+    m = build_report(write_run(tmp_path / "r", wall_s=None, finished=False)).document
     assert m["wall_s"] is None and m["realtime_factor"] is None and m["finished"] is False
 
 
@@ -173,7 +168,7 @@ def test_write_report_is_atomic_valid_json(run_dir: Path) -> None:
         raise AssertionError(f"metrics.json holds {token}")
 
     on_disk = json.loads(report.metrics_path.read_text(), parse_constant=no_nan)
-    assert on_disk == report.metrics
+    assert on_disk == report.document
     assert not [p for p in run_dir.rglob("*") if p.name.endswith(".tmp")]
     for key in ("scenario", "drones", "frames", "matcher", "pgo", "seed", "mode", "rpe_rmse_m",
                 "rpe_rmse_m_per_drone", "match", "comm", "latency_ms", "wall_s",
@@ -219,27 +214,27 @@ def test_estimates_missing_column_is_an_error(run_dir: Path) -> None:
 
 
 def test_truncated_last_lines_are_dropped(run_dir: Path) -> None:
-    before = build_report(run_dir).metrics
+    before = build_report(run_dir).document
     with (run_dir / "estimates.csv").open("a", encoding="utf-8") as f:
         f.write("3,3.0,0,1,9.0,9.0")  # crashed mid-row: no newline, fields missing
     with (run_dir / "frames.csv").open("a", encoding="utf-8") as f:
         f.write("3,0,12")
     with (run_dir / "comm.csv").open("a", encoding="utf-8") as f:
         f.write("3,0,pvo,10")
-    assert build_report(run_dir).metrics == before
+    assert build_report(run_dir).document == before
 
 
 def test_cut_number_in_last_line_is_dropped(run_dir: Path) -> None:
-    before = build_report(run_dir).metrics
+    before = build_report(run_dir).document
     with (run_dir / "estimates.csv").open("a", encoding="utf-8") as f:
         f.write("3,3.0,0,1,1.0,1.0,1.0,1.0,1.0,1.0,0.1,1,1,")  # all fields, last one empty
-    assert build_report(run_dir).metrics == before
+    assert build_report(run_dir).document == before
 
 
 def test_malformed_middle_row_is_dropped(run_dir: Path) -> None:
     rows = hand_estimate_rows()
     bad = [*rows[:2], ["x"] * len(EST_HEADER), rows[0][:5], *rows[2:]]
-    m = build_report(write_run(run_dir, estimates=bad)).metrics
+    m = build_report(write_run(run_dir, estimates=bad)).document
     assert m["rpe_rmse_m"] == pytest.approx(math.sqrt(14.0 / 6))
 
 
@@ -247,7 +242,7 @@ def test_partial_run_without_comm_and_frames(run_dir: Path) -> None:
     (run_dir / "comm.csv").unlink()
     (run_dir / "frames.csv").unlink()
     report = write_report(run_dir)
-    m = report.metrics
+    m = report.document
     assert m["comm"]["per_agent"] == {} and m["comm"]["mean_tx_bytes_per_s"] is None
     assert m["latency_ms"] == {"p50": None, "p99": None, "max": None}
     assert m["stale_mean"] is None
@@ -258,7 +253,7 @@ def test_header_only_estimates_is_a_well_formed_report(tmp_path: Path) -> None:
     run_dir = write_run(tmp_path / "r", comm=[], frames=[])
     _write_csv(run_dir / "estimates.csv", EST_HEADER, [])
     report = write_report(run_dir)
-    m = report.metrics
+    m = report.document
     assert m["frames"] == 0 and m["rpe_rmse_m"] is None and m["rpe_rmse_m_per_drone"] == {}
     assert m["match"] == {"precision": None, "recall": None, "f1": None, "tp": 0, "fp": 0, "fn": 0}
     assert m["comm"]["mean_tx_bytes_per_s"] is None
@@ -305,7 +300,7 @@ def test_reliability_reads_the_columns_the_recorder_wrote(
     rows = [[*r, 0, 1, 2 * r[1]] + ([r[0]] if with_skipped else []) for r in hand_frame_rows()]
     run_dir = write_run(tmp_path / "r")
     _write_csv(run_dir / "frames.csv", FRAMES_HEADER + extra, rows)
-    per_agent = build_report(run_dir).metrics["reliability"]["per_agent"]
+    per_agent = build_report(run_dir).document["reliability"]["per_agent"]
     assert per_agent["1"]["deadline_misses"] == 2 and per_agent["0"]["late"] == 1
     assert ("pgo_skipped" in per_agent["1"]) == with_skipped
     if with_skipped:

@@ -1,4 +1,5 @@
-"""Formation and path: the true poses of every drone at any time (deterministic).
+"""The formation and its path: every drone's pose at any time (deterministic), and the
+take-off plan the agents are given.
 
 World frame W: x forward along the path, y left, z up. Body frame of drone i: x forward
 (camera axis), y left, z up. ``T_W_i`` is the pose of body i in W (``p_W = T_W_i @ p_i``).
@@ -14,10 +15,14 @@ centre path plus a wobble of ``yaw_wobble_deg`` at ``yaw_wobble_hz`` with per-dr
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from estimator.geometry import make_pose
-from swarm_runtime.scenario import Scenario
+
+if TYPE_CHECKING:
+    from swarm_runtime.scenario.model import Scenario
 
 ALTITUDE_PHASE_HZ = 0.05  # [Hz] rate of the altitude phase (each drone bobs up and down)
 TILT_DEG = 2.0  # [deg] amplitude of the deterministic roll and pitch (0 gives level flight)
@@ -105,12 +110,17 @@ def drone_poses_w(scenario: Scenario, time_s: float) -> np.ndarray:
     return formation_poses_w(scenario, np.array([float(time_s)]))[0]
 
 
-def planned_initial_poses(scenario: Scenario) -> np.ndarray:
-    """The take-off plan the agents know: every drone's pose at t = 0.
+def takeoff_poses(scenario: Scenario) -> np.ndarray:
+    """The take-off plan the agents are given: the scenario's ``takeoff`` poses, or, where
+    it has none, the formation's poses at t = 0 (what the simulator flies).
 
     Returns (N, 4, 4) poses T_W_i(0) [m; body in W].
     """
-    return drone_poses_w(scenario, 0.0)
+    if not scenario.takeoff:
+        return drone_poses_w(scenario, 0.0)
+    deg = np.deg2rad(np.array([(p.yaw_deg, p.pitch_deg, p.roll_deg) for p in scenario.takeoff]))
+    R = rotation_ypr(deg[:, 0], deg[:, 1], deg[:, 2])
+    return make_pose(R, np.array([p.position_m for p in scenario.takeoff], dtype=float))
 
 
 def frame_times_s(scenario: Scenario) -> np.ndarray:

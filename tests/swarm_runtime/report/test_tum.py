@@ -15,7 +15,7 @@ from swarm_runtime.report.tum import export_tum
 from swarm_runtime.run.offline import run_offline
 from swarm_runtime.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 N = 5
 
 
@@ -51,7 +51,7 @@ def _squared_errors(tum: Path, i: int, j: int) -> list[float]:
 
 def test_reference_rpe_on_exported_files_equals_ours(run_dir: Path) -> None:
     """RPE from its definition: RMSE over every (frame, i, j) of ||t_est - t_true||."""
-    metrics = write_report(run_dir).metrics
+    metrics = write_report(run_dir).document
     tum = run_dir / "tum"
     pairs = [(i, j) for i in range(N) for j in range(N) if i != j]
     assert sorted(p.name for p in tum.iterdir()) == sorted(

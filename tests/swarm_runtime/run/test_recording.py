@@ -20,21 +20,22 @@ from mcap.writer import Writer
 from swarm_runtime.cli import main
 from swarm_runtime.run.offline import run_offline
 from swarm_runtime.run.recording import (
-    FIELDS,
     MESSAGE_ENCODING,
+    RECORDED,
     RECORDING_NAME,
     SCHEMA_ENCODING,
     McapRecorder,
     RecordingError,
     read_recording,
     recorded_key_exprs,
+    schema_json,
 )
 from swarm_runtime.scenario import Scenario, load_scenario
-from swarm_runtime.wire import keys
-from swarm_runtime.wire.messages import decode, encode
+from swarm_runtime.wire import PosesMsg, decode, encode, keys
+from swarm_runtime.wire.keys import Topic
 from swarm_runtime.world.feed import world_feed
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 FRAMES = 12
 
 
@@ -70,9 +71,9 @@ def test_mcap_reader_lists_channels_schemas_and_the_scenario(recorded: Path) -> 
         counts = summary.statistics.channel_message_counts
         assert counts[by_topic[keys.truth("offline")]] == FRAMES
         assert counts[by_topic[keys.sensors("offline", 3)]] == FRAMES
-        assert counts[by_topic[keys.swarm("offline", 3, keys.TOPIC_POSES)]] == FRAMES
+        assert counts[by_topic[keys.swarm("offline", 3, Topic.POSES)]] == FRAMES
         # states staggered, drone i's after frames i, i + 10, ...: drone 3's after frame 3
-        assert counts[by_topic[keys.swarm("offline", 3, keys.TOPIC_STATE)]] == 1
+        assert counts[by_topic[keys.swarm("offline", 3, Topic.STATE)]] == 1
         assert len(summary.chunk_indexes) == FRAMES  # one chunk per frame
         for schema in summary.schemas.values():
             assert schema.encoding == SCHEMA_ENCODING
@@ -97,9 +98,12 @@ def test_every_payload_decodes_to_its_schema_kind(recorded: Path) -> None:
     assert seen == FRAMES * (1 + 4 * 5) + states
 
 
-def test_field_descriptions_name_every_message_field() -> None:
-    for kind, described in FIELDS.items():
-        assert list(described) == [f.name for f in dataclasses.fields(kind)], kind.__name__
+def test_schemas_describe_every_field_from_its_declaration() -> None:
+    for kind in RECORDED:
+        doc = json.loads(schema_json(kind))
+        assert list(doc["fields"]) == [f.name for f in dataclasses.fields(kind)], kind.__name__
+        assert all(text for text in doc["fields"].values()), kind.__name__
+    assert "[m; sender body frame]" in json.loads(schema_json(PosesMsg))["fields"]["t"]
 
 
 def test_recorded_key_exprs_cover_sensors_and_swarm_topics() -> None:

@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from swarm_runtime.net.transport import Bus, SessionConfig, free_tcp_port, open_session
 from swarm_runtime.scenario import load_scenario
 from swarm_runtime.wire import keys
+from swarm_runtime.wire.keys import Topic
 from swarm_runtime.world.feed import FeedFrame, world_feed
 from swarm_runtime.world.node import WorldStats, run_world
 
@@ -38,7 +39,7 @@ def test_the_realtime_clock_starts_when_frame_0_is_out() -> None:
             target=lambda: stats.append(run_world(sc, client, run, feed())), daemon=True
         )
         try:
-            bus.subscribe(keys.truth(run), "truth")
+            bus.subscribe(keys.truth(run), Topic.TRUTH)
             for j in range(sc.n_drones):  # stand in for the agents
                 bus.declare_token(keys.alive(run, j))
             world.start()

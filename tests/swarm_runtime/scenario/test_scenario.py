@@ -19,9 +19,9 @@ from swarm_runtime.scenario import (
     read_scenario_yaml,
     scenario_from_dict,
 )
-from swarm_runtime.wire.messages import WireEncoding
+from swarm_runtime.wire import WireEncoding
 
-REPO_SCENARIOS = sorted((Path(__file__).resolve().parents[2] / "scenarios").glob("*.yaml"))
+REPO_SCENARIOS = sorted((Path(__file__).resolve().parents[3] / "scenarios").glob("*.yaml"))
 
 SMALL = """\
 name: small-test
@@ -60,10 +60,10 @@ def _error(tmp_path: Path, text: str, overrides: list[str] | None = None) -> tup
 def test_defaults_load() -> None:
     s = Scenario()
     assert s == scenario_from_dict({})
-    assert s.n_drones == 5 and s.seed == 0 and s.matcher == "simple@0.99"
+    assert s.n_drones == 5 and s.seed == 0 and str(s.matcher) == "simple@0.99"
     assert s.n_frames == 200 and s.dt_s == pytest.approx(0.1)
     assert s.sensors.camera.fov_deg == 180.0 and s.faults.packet_loss == 0.0
-    assert parse_matcher_spec(s.matcher).threshold == 0.99
+    assert s.matcher.threshold == 0.99
 
 
 def test_models_are_frozen() -> None:
@@ -86,7 +86,7 @@ def test_load_scenario_from_tmp_yaml(tmp_path: Path) -> None:
 def test_repository_scenarios_load(path: Path) -> None:
     s = load_scenario(path)
     assert s.n_frames >= 1
-    parse_matcher_spec(s.matcher)
+    assert s.matcher == parse_matcher_spec(str(s.matcher))
 
 
 def test_n_frames_is_at_least_one() -> None:
@@ -207,8 +207,8 @@ def test_huber_delta_may_be_infinite_to_disable_the_robust_loss() -> None:
 
 @pytest.mark.parametrize("matcher", ["none", "learned", "simple@0.9", "simple@.5", "simple@0.05"])
 def test_good_matcher_strings(matcher: str) -> None:
-    assert scenario_from_dict({"matcher": matcher}).matcher == matcher
-    parse_matcher_spec(matcher)  # and the estimator accepts what the scenario accepts
+    spec = scenario_from_dict({"matcher": matcher}).matcher
+    assert str(spec) == matcher and spec == parse_matcher_spec(matcher)  # parsed once
 
 
 @pytest.mark.parametrize(

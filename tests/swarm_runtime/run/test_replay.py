@@ -15,7 +15,7 @@ from swarm_runtime.run.recording import RECORDING_NAME, read_recording
 from swarm_runtime.run.replay import replay, replay_scenario
 from swarm_runtime.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 SWARM = [sys.executable, "-m", "swarm_runtime.cli"]
 SHORT = ["--set", "duration_s=3"]
 
@@ -39,7 +39,7 @@ def test_offline_replay_reproduces_the_offline_run(original: Path, tmp_path: Pat
     out = tmp_path / "replay"
     result = replay(recording, replay_scenario(recording, []), out, offline=True)
     assert result.finished and result.frames == 30
-    a, b = _metrics(original), write_report(out).metrics
+    a, b = _metrics(original), write_report(out).document
     assert a["rpe_rmse_m"] == b["rpe_rmse_m"]
     assert a["rpe_rmse_m_per_drone"] == b["rpe_rmse_m_per_drone"]
     assert a["match"] == b["match"]
@@ -49,9 +49,9 @@ def test_offline_replay_reproduces_the_offline_run(original: Path, tmp_path: Pat
 def test_replay_overrides_matcher_and_pgo(original: Path, tmp_path: Path) -> None:
     recording = read_recording(original / RECORDING_NAME)
     sc = replay_scenario(recording, ["matcher=none", "pgo.enabled=false"])
-    assert sc.matcher == "none" and not sc.pgo.enabled and sc.seed == recording.scenario.seed
+    assert sc.matcher.kind == "none" and not sc.pgo.enabled and sc.seed == recording.scenario.seed
     replay(recording, sc, tmp_path / "pvo", offline=True)
-    m = write_report(tmp_path / "pvo").metrics
+    m = write_report(tmp_path / "pvo").document
     assert m["matcher"] == "none" and m["pgo"] is False
     assert m["rpe_rmse_m"] > _metrics(original)["rpe_rmse_m"]  # PVO alone drifts
 
@@ -65,7 +65,7 @@ def test_replay_of_a_cut_recording_covers_its_complete_frames(
     recording = read_recording(cut)
     assert 0 < len(recording.frames) < 30
     replay(recording, recording.scenario, tmp_path / "run", offline=True)
-    assert write_report(tmp_path / "run").metrics["frames"] == len(recording.frames)
+    assert write_report(tmp_path / "run").document["frames"] == len(recording.frames)
 
 
 def _run(args: list[str]) -> None:

@@ -15,17 +15,13 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from swarm_runtime.errors import MessageError, SwarmError
-from swarm_runtime.wire import messages as m
-from swarm_runtime.wire import quantization as qz
-from swarm_runtime.wire.messages import (
-    KIND_POSES,
-    KIND_PVO,
-    KIND_STATE,
+from swarm_runtime.wire import (
     MAX_DETECTIONS,
     MAX_DRONES,
     MAX_PAYLOAD_BYTES,
     SCHEMA_VERSION,
     ControlMsg,
+    Kind,
     Message,
     PosesMsg,
     PvoMsg,
@@ -34,10 +30,12 @@ from swarm_runtime.wire.messages import (
     TelemetryMsg,
     TruthMsg,
     WireEncoding,
+    codec,
     decode,
     encode,
     kind_code,
 )
+from swarm_runtime.wire import quantization as qz
 
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 ROUND_TRIP = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -475,7 +473,7 @@ def test_oversize_is_rejected_before_unpacking(monkeypatch: pytest.MonkeyPatch) 
         calls.append(len(data))
         return real(data, **kw)
 
-    monkeypatch.setattr(m.msgpack, "unpackb", spy)
+    monkeypatch.setattr(codec.msgpack, "unpackb", spy)
     big = _pack([1, 1, b"\x00" * MAX_PAYLOAD_BYTES])
     assert len(big) > MAX_PAYLOAD_BYTES
     with pytest.raises(MessageError, match="exceeds"):
@@ -652,7 +650,7 @@ def test_every_encoding_has_its_own_kind_byte() -> None:
     assert len(kinds) == 9
     # a float32 layout under the compact kind byte is rejected, not misread
     f = _fields(SAMPLES[3], FLOAT32)
-    f[1] = kind_code(KIND_PVO, COMPACT)
+    f[1] = kind_code(Kind.PVO, COMPACT)
     with pytest.raises(MessageError, match="pvo"):
         decode(_pack(f))
 
@@ -745,7 +743,7 @@ _values = st.recursive(
 
 
 KINDS = [1, 2, 5, 6] + [
-    kind_code(k, e) for k in (KIND_PVO, KIND_POSES, KIND_STATE) for e in WireEncoding
+    kind_code(k, e) for k in (Kind.PVO, Kind.POSES, Kind.STATE) for e in WireEncoding
 ]
 
 
@@ -766,7 +764,7 @@ def test_fuzz_one_field_of_a_valid_message(data: st.DataObject) -> None:
 
 def test_telemetry_of_older_agents_without_pgo_skipped_decodes() -> None:
     """Recordings made before pgo_skipped carry 14 telemetry fields: they still decode."""
-    tel = m.TelemetryMsg(
+    tel = TelemetryMsg(
         frame=3,
         drone=1,
         t_est=np.zeros((2, 3)),
@@ -776,8 +774,8 @@ def test_telemetry_of_older_agents_without_pgo_skipped_decodes() -> None:
         deadline_misses=4,
         pgo_skipped=2,
     )
-    fields = msgpack.unpackb(m.encode(tel), raw=False)
-    old = m.decode(msgpack.packb(fields[:14]))
-    assert isinstance(old, m.TelemetryMsg) and old.deadline_misses == 4 and old.pgo_skipped == 0
+    fields = msgpack.unpackb(encode(tel), raw=False)
+    old = decode(msgpack.packb(fields[:14]))
+    assert isinstance(old, TelemetryMsg) and old.deadline_misses == 4 and old.pgo_skipped == 0
     with pytest.raises(MessageError, match="expected 15"):
-        m.decode(msgpack.packb(fields[:13]))
+        decode(msgpack.packb(fields[:13]))

@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.world import drone_poses_w, planned_initial_poses
-from swarm_runtime.world.trajectory import (
+from swarm_runtime.scenario.formation import (
     centre_path_w,
+    drone_poses_w,
     formation_poses_w,
     frame_times_s,
     rotation_ypr,
+    takeoff_poses,
 )
 
 
@@ -29,9 +30,9 @@ def test_poses_are_rigid_transforms() -> None:
     np.testing.assert_array_equal(poses[:, 3], np.broadcast_to([0, 0, 0, 1.0], (6, 4)))
 
 
-def test_planned_initial_poses_are_the_poses_at_take_off() -> None:
+def test_takeoff_poses_are_the_poses_at_take_off() -> None:
     sc = _scenario()
-    np.testing.assert_array_equal(planned_initial_poses(sc), drone_poses_w(sc, 0.0))
+    np.testing.assert_array_equal(takeoff_poses(sc), drone_poses_w(sc, 0.0))
 
 
 def test_ring_is_centred_on_the_path_with_the_formation_radius() -> None:

@@ -1,0 +1,148 @@
+"""Many agents in one process, their messages passed in memory, frame by frame in lockstep.
+
+The one in-process driver of :class:`~agents.core.AgentCore`: ``swarm run --offline``
+(:mod:`swarm_runtime.run.offline`), the training data (``lockstep_front_ends``) and the
+benchmarks run the swarm through it. A frame is the agents' protocol with every message
+delivered at once: every agent's PVO to every other, then every front end, then each
+agent finishes its frame; the full states due after it are delivered last, so they count
+towards the next frame, as over the network.
+
+A :class:`Post` hook sees every message an agent sends and returns what the receivers
+get: the offline run passes it through the wire codec, meters and records it; by default
+it is handed over as it is.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from agents.core import AgentCore, FrameOutput
+from swarm_runtime.wire import (
+    Message,
+    PosesMsg,
+    PvoMsg,
+    SensorsMsg,
+    StateMsg,
+    TelemetryMsg,
+    WireEncoding,
+    decode,
+    encode,
+    keys,
+)
+from swarm_runtime.wire.keys import Topic
+
+Post = Callable[[str, Message], tuple[int, Message]]
+"""(key, message sent) -> (payload bytes, message as the receivers get it)."""
+
+
+def hand_over(key: str, msg: Message) -> tuple[int, Message]:
+    """The default :data:`Post`: the message itself, no payload."""
+    return 0, msg
+
+
+def through_wire(encoding: WireEncoding) -> Callable[[str, Message], tuple[bytes, Message]]:
+    """A post through the wire codec (agent messages in ``encoding``): (payload, the
+    message as decoded from it)."""
+
+    def post(key: str, msg: Message) -> tuple[bytes, Message]:
+        payload = encode(msg, encoding)
+        return payload, decode(payload)
+
+    return post
+
+
+@dataclass
+class AgentFrame:
+    """One agent's frame: its output, its telemetry, the state it sent (if due), and the
+    seconds it spent in each step (``start``, ``share``, ``finish``) and in posting its
+    messages (``post``)."""
+
+    output: FrameOutput
+    telemetry: TelemetryMsg
+    state: StateMsg | None
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+class LockstepSwarm:
+    """``cores`` (any drones of one scenario) exchanging messages in memory under
+    ``run_id``; lists per agent follow the order of ``cores``."""
+
+    def __init__(self, cores: Sequence[AgentCore], run_id: str, post: Post = hand_over) -> None:
+        self.cores = list(cores)
+        self.run_id = run_id
+        self.post = post
+        self._index = {core.drone: k for k, core in enumerate(self.cores)}
+
+    def frame(self, sensors: Sequence[SensorsMsg]) -> list[AgentFrame]:
+        """Run one frame; ``sensors``: each agent's, in the order of the cores."""
+        secs: list[dict[str, float]] = [{"post": 0.0} for _ in self.cores]
+        got = [self._arrive(core, msg, secs) for core, msg in zip(self.cores, sensors, strict=True)]
+        self._deliver(self._step("start", lambda c: c.start(got[self._index[c.drone]]), secs))
+        self._deliver(self._step("share", lambda c: c.share(), secs))
+        outs: list[FrameOutput] = []
+        for core, s in zip(self.cores, secs, strict=True):
+            t0 = time.perf_counter()
+            outs.append(core.finish())
+            s["finish"] = time.perf_counter() - t0
+        frames = []
+        states = []
+        for core, out, s in zip(self.cores, outs, secs, strict=True):
+            latency_ms = (s["start"] + s["share"] + s["finish"]) * 1e3
+            state = core.state() if core.state_due() else None
+            frames.append(AgentFrame(out, core.telemetry(out, latency_ms), state, s))
+            if state is not None:
+                states.append(self._post(core.drone, self._key(core, Topic.STATE), state, secs))
+        self._deliver(states)
+        return frames
+
+    def _arrive(self, core: AgentCore, msg: SensorsMsg, secs: list[dict[str, float]]) -> SensorsMsg:
+        """``core``'s sensors as they arrive (posted, through its door)."""
+        key = keys.sensors(self.run_id, core.drone)
+        nbytes, got = self._post(core.drone, key, msg, secs)
+        core.receive(key, got, nbytes)
+        assert isinstance(got, SensorsMsg)
+        return got
+
+    def _key(self, core: AgentCore, topic: Topic) -> str:
+        return keys.swarm(self.run_id, core.drone, topic)
+
+    def _post(
+        self, drone: int, key: str, msg: Message, secs: list[dict[str, float]]
+    ) -> tuple[int, Message]:
+        t0 = time.perf_counter()
+        out = self.post(key, msg)
+        secs[self._index[drone]]["post"] += time.perf_counter() - t0
+        return out
+
+    def _step(
+        self,
+        name: str,
+        step: Callable[[AgentCore], PvoMsg | PosesMsg],
+        secs: list[dict[str, float]],
+    ) -> list[tuple[int, Message]]:
+        """Every agent's ``step`` (timed), each message posted."""
+        out = []
+        for core, s in zip(self.cores, secs, strict=True):
+            t0 = time.perf_counter()
+            msg = step(core)
+            s[name] = time.perf_counter() - t0
+            topic = Topic.PVO if isinstance(msg, PvoMsg) else Topic.POSES
+            out.append(self._post(core.drone, self._key(core, topic), msg, secs))
+        return out
+
+    def _deliver(self, batch: list[tuple[int, Message]]) -> None:
+        """Hand every agent its neighbours' messages (the core's door applies the loss)."""
+        for core in self.cores:
+            for nbytes, msg in batch:
+                src = getattr(msg, "drone", -1)
+                if src != core.drone:
+                    topic = _topic(msg)
+                    core.receive(keys.swarm(self.run_id, src, topic), msg, nbytes)
+
+
+def _topic(msg: Message) -> Topic:
+    if isinstance(msg, PvoMsg):
+        return Topic.PVO
+    return Topic.POSES if isinstance(msg, PosesMsg) else Topic.STATE

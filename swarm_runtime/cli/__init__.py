@@ -1,0 +1,70 @@
+"""``swarm``: a thin command line over the library functions.
+
+    swarm run SCENARIO [--matcher M] [--no-pgo] [--set k=v]... [--out DIR] [--offline] [--record]
+    swarm replay RUN_DIR/recording.mcap [--matcher M] [--no-pgo] [--offline] [--out DIR]
+    swarm export-tum RUN_DIR [--out DIR]
+    swarm validate SCENARIO [--set k=v]...
+    swarm agent --id I --scenario FILE --connect tcp/HOST:PORT --run-id RUN
+    swarm world SCENARIO --connect tcp/HOST:PORT --run-id RUN
+    swarm report RUN_DIR
+    swarm feed RECORDING --connect tcp/HOST:PORT --run-id RUN
+    swarm bench paper [--out DIR] [--seeds N] [--quick] [--jobs N]
+
+Exit status: 0 success, 1 run failed, 2 bad input (scenario, arguments, run directory),
+3 network or launch failure, 130 interrupted. Errors are one clear message, no traceback.
+"""
+
+from __future__ import annotations
+
+from swarm_runtime.process import one_blas_thread
+
+one_blas_thread()  # before numpy is imported (swarm_runtime.process)
+
+import argparse  # noqa: E402
+import logging  # noqa: E402
+import sys  # noqa: E402
+
+from swarm_runtime.errors import (  # noqa: E402
+    LaunchError,
+    ReportError,
+    ScenarioError,
+    SecurityError,
+)
+from swarm_runtime.run.recording import RecordingError  # noqa: E402
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from swarm_runtime.bench.cli import add_parser as add_bench_command
+    from swarm_runtime.cli import nodes, runs
+    from swarm_runtime.net.security import add_certs_command
+    from swarm_runtime.training.cli import add_parser as add_train_command
+
+    p = argparse.ArgumentParser(prog="swarm", description="decentralized swarm localization")
+    p.add_argument("--log-level", default="WARNING", help="DEBUG, INFO, WARNING, ERROR")
+    sub = p.add_subparsers(dest="command", required=True)
+    runs.add_parsers(sub)
+    nodes.add_parsers(sub)
+    add_certs_command(sub)
+    add_train_command(sub)
+    add_bench_command(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=str(args.log_level).upper(), format="%(levelname)s %(message)s")
+    try:
+        code: int = args.func(args)
+        return code
+    except ScenarioError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except (ReportError, SecurityError, RecordingError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except LaunchError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130

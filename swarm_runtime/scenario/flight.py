@@ -1,0 +1,135 @@
+"""The flight a scenario describes: the world, the formation and its path, the take-off
+plan the agents are given, and the sensors."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator
+
+from swarm_runtime.scenario.base import Model, NonNegFloat, PositiveFloat, Probability
+
+
+class Cylinder(Model):
+    """A vertical cylinder obstacle (tree trunk) from the ground up to ``height_m``."""
+
+    x_m: float
+    y_m: float
+    radius_m: PositiveFloat
+    height_m: PositiveFloat = 20.0
+
+
+class ForestConfig(Model):
+    """Random trees (vertical cylinders) drawn uniformly in the area from the seed."""
+
+    count: Annotated[int, Field(ge=0, le=5000)] = 0
+    radius_m: tuple[PositiveFloat, PositiveFloat] = (0.15, 0.4)
+    clearance_m: NonNegFloat = Field(
+        default=1.0, description="no tree centre closer than this to any drone's path [m]"
+    )
+
+    @field_validator("radius_m")
+    @classmethod
+    def _ordered(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] > v[1]:
+            raise ValueError("radius_m must be [min, max] with min <= max")
+        return v
+
+
+class WorldConfig(Model):
+    """The simulated environment; world frame W: x forward along the path, z up."""
+
+    area_m: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (70.0, 30.0, 3.0)
+    forest: ForestConfig = ForestConfig()
+    obstacles: tuple[Cylinder, ...] = ()
+
+
+class FormationConfig(Model):
+    """A circular formation of ``drones`` drones whose centre follows the trajectory.
+
+    Drone k sits at angle 2*pi*k/N + spin*t on a horizontal circle of ``radius_m``, at
+    altitude ``altitude_m`` + ``altitude_spread_m`` * sin(2*pi*k/N + phase). Each drone's
+    yaw is the path heading plus a wobble of ``yaw_wobble_deg`` amplitude at
+    ``yaw_wobble_hz`` with a per-drone phase, so which neighbours are visible changes.
+    """
+
+    drones: Annotated[int, Field(ge=1, le=64)] = 5
+    radius_m: PositiveFloat = 4.0
+    altitude_m: PositiveFloat = 1.5
+    altitude_spread_m: NonNegFloat = 0.5
+    spin_rad_s: float = 0.1
+    yaw_wobble_deg: Annotated[float, Field(ge=0.0, le=180.0)] = 20.0
+    yaw_wobble_hz: NonNegFloat = 0.1
+    facing: Literal["path", "centre"] = Field(
+        default="centre",
+        description=(
+            "base yaw: toward the formation centre (teammates in the 180-degree camera's "
+            "view, as in relative-localization formation flights) or along the path heading"
+        ),
+    )
+
+
+class TrajectoryConfig(Model):
+    """Path of the formation centre: a straight line along +x with a lateral sine."""
+
+    start_m: tuple[float, float] = (-26.0, 0.0)
+    length_m: NonNegFloat = 52.0
+    lateral_amplitude_m: NonNegFloat = 2.0
+    lateral_period_s: PositiveFloat = 15.0
+
+
+class CameraConfig(Model):
+    """Fisheye camera looking along the body +x axis; detections are bearings."""
+
+    fov_deg: Annotated[float, Field(gt=0.0, le=360.0)] = 180.0
+    range_m: PositiveFloat = 15.0
+    bearing_noise: NonNegFloat = Field(
+        default=0.0035,
+        description="std of the noise added per unit-vector component, then renormalised",
+    )
+    miss_prob: Probability = 0.05
+    fake_prob: Probability = Field(
+        default=0.1, description="probability that an empty slot holds a fake"
+    )
+    slots: Annotated[int, Field(ge=0, le=256)] = 8
+
+
+class LedConfig(Model):
+    """IR LEDs of the observed drone, emitting in a cone around its body -x axis."""
+
+    cone_half_angle_deg: Annotated[float, Field(gt=0.0, le=180.0)] = 150.0
+
+
+class UwbConfig(Model):
+    """Ultra-wideband ranges between every pair of drones (they carry IDs)."""
+
+    noise_m: NonNegFloat = 0.05
+    dropout: Probability = 0.02
+    max_range_m: PositiveFloat = 30.0
+    nlos_bias_m: NonNegFloat = Field(
+        default=0.2, description="mean positive bias when the line is blocked"
+    )
+
+
+class PvoConfig(Model):
+    """Pseudo visual odometry: true increment per frame plus noise (per axis)."""
+
+    trans_noise_m: NonNegFloat = 0.1
+    rot_noise_deg: NonNegFloat = 1.0
+
+
+class SensorsConfig(Model):
+    camera: CameraConfig = CameraConfig()
+    led: LedConfig = LedConfig()
+    uwb: UwbConfig = UwbConfig()
+    pvo: PvoConfig = PvoConfig()
+
+
+class TakeoffPose(Model):
+    """Where one drone takes off, as the agents are told: position and attitude in the
+    world frame W (yaw about z, then pitch, then roll, as the formation's poses)."""
+
+    position_m: tuple[float, float, float]
+    yaw_deg: float = 0.0
+    pitch_deg: float = 0.0
+    roll_deg: float = 0.0
