@@ -15,9 +15,7 @@ import logging
 import sys
 from pathlib import Path
 
-from agents.agent import pin_to_cpu, run_agent
 from swarm_runtime.errors import LaunchError, ScenarioError
-from swarm_runtime.net.transport import SessionConfig
 from swarm_runtime.scenario import load_scenario
 
 
@@ -46,6 +44,9 @@ def add_agent_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def agent_main(args: argparse.Namespace) -> int:
+    from agents.agent import pin_to_cpu, run_agent  # Zenoh: only when an agent runs
+    from swarm_runtime.net.transport import SessionConfig
+
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s agent %(message)s")
     try:
         scenario = load_scenario(args.scenario, args.set)

@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from swarm_runtime.bench.plan import Suite
+from swarm_runtime.bench.plan import BenchConfig, Suite
 
 DEFAULT_SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"  # the repository's
 
@@ -61,6 +61,34 @@ def _fail(message: str) -> int:
     return 2
 
 
+def _config(args: argparse.Namespace) -> BenchConfig:
+    """The bench's settings from the command line; ValueError with one line if bad."""
+
+    suites = [s.value for s in Suite]
+    if args.suite not in suites:
+        raise ValueError(f"unknown suite {args.suite!r}; choose one of: {', '.join(suites)}")
+    seeds = _positive_int("--seeds", args.seeds) if args.seeds else (1 if args.quick else 3)
+    jobs = _positive_int("--jobs", args.jobs)
+    out = Path(args.out) if args.out else Path("results") / args.suite
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a folder")
+    count_model = Path(args.count_model) if args.count_model else None
+    if count_model is not None:
+        if not count_model.is_file():
+            raise ValueError(f"--count-model {count_model}: no such file (swarm train writes it)")
+        from estimator.matching.learned import load_weights
+
+        try:  # before any run: a bad file would otherwise fail every job of that model
+            load_weights(count_model)
+        except ValueError as exc:
+            raise ValueError(
+                f"--count-model: {exc}; give the learned-v1.npz that swarm train wrote"
+            ) from None
+    return BenchConfig(
+        out, Path(args.scenario_dir), seeds, bool(args.quick), jobs, Suite(args.suite), count_model
+    )
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import (
@@ -71,34 +99,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
         TimeRemainingColumn,
     )
 
-    from swarm_runtime.bench.plan import BenchConfig
     from swarm_runtime.bench.suite import BenchError, run_bench
     from swarm_runtime.errors import ScenarioError
 
-    suites = [s.value for s in Suite]
-    if args.suite not in suites:
-        return _fail(f"unknown suite {args.suite!r}; choose one of: {', '.join(suites)}")
     try:
-        seeds = _positive_int("--seeds", args.seeds) if args.seeds else (1 if args.quick else 3)
-        jobs = _positive_int("--jobs", args.jobs)
+        config = _config(args)
     except ValueError as exc:
         return _fail(str(exc))
-    out = Path(args.out) if args.out else Path("results") / args.suite
-    if out.exists() and not out.is_dir():
-        return _fail(f"--out {out} exists and is not a folder")
-    count_model = Path(args.count_model) if args.count_model else None
-    if count_model is not None:
-        if not count_model.is_file():
-            return _fail(f"--count-model {count_model}: no such file (swarm train writes it)")
-        from estimator.matching.learned import load_weights
-
-        try:  # before any run: a bad file would otherwise fail every job of that model
-            load_weights(count_model)
-        except ValueError as exc:
-            return _fail(f"--count-model: {exc}; give the learned-v1.npz that swarm train wrote")
-    config = BenchConfig(
-        out, Path(args.scenario_dir), seeds, bool(args.quick), jobs, Suite(args.suite), count_model
-    )
+    out = config.out
     console = Console()
     progress = Progress(
         TextColumn(f"[bold]bench {args.suite}[/]"),

@@ -36,7 +36,6 @@ from swarm_runtime.run.recording import RecordingError  # noqa: E402
 def build_parser() -> argparse.ArgumentParser:
     from swarm_runtime.bench.cli import add_parser as add_bench_command
     from swarm_runtime.cli import nodes, runs
-    from swarm_runtime.net.security import add_certs_command
     from swarm_runtime.training.cli import add_parser as add_train_command
 
     p = argparse.ArgumentParser(prog="swarm", description="decentralized swarm localization")
@@ -44,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     runs.add_parsers(sub)
     nodes.add_parsers(sub)
-    add_certs_command(sub)
+    nodes.add_certs_parser(sub)
     add_train_command(sub)
     add_bench_command(sub)
     return p

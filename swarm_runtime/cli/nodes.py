@@ -165,3 +165,39 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     fd.add_argument("--session-mode", choices=("client", "peer", "router"), default="client")
     fd.add_argument("--run-id", required=True, help="key namespace of the run")
     fd.set_defaults(func=cmd_feed)
+
+
+def add_certs_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add ``swarm certs --drones N --out DIR [--host H]... [--force]``; returns the parser."""
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        "certs", help="make a CA and one TLS certificate per drone, world, router, monitor"
+    )
+    p.add_argument("--drones", type=int, required=True, help="number of drone certificates")
+    p.add_argument("--out", required=True, help="directory to write (must be empty or new)")
+    p.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        help="DNS name or IP the certificates are valid for (repeat; default localhost "
+        "and 127.0.0.1): the host part of the tls/HOST:PORT endpoints",
+    )
+    p.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
+    p.set_defaults(func=cmd_certs)
+    return p
+
+
+def cmd_certs(args: argparse.Namespace) -> int:
+    """``swarm certs``: write the certificates and print a one-line summary."""
+    from swarm_runtime.net.certs import make_certs
+    from swarm_runtime.net.security import CA_NAME, DEFAULT_HOSTS
+
+    hosts = tuple(args.host) or DEFAULT_HOSTS
+    written = make_certs(Path(args.out), args.drones, hosts=hosts, force=args.force)
+    leaves = [n for n in written if n != CA_NAME]
+    drones = f"drone-0..drone-{args.drones - 1}, " if args.drones > 0 else ""
+    rest = ", ".join(n for n in leaves if not n.startswith("drone-"))
+    print(
+        f"{args.out}: CA + {len(leaves)} certificates ({drones}{rest}) "
+        f"for {', '.join(hosts)}; keep the *-key.pem files private"
+    )
+    return 0

@@ -43,6 +43,7 @@ from swarm_runtime.errors import MessageError, SwarmError
 from swarm_runtime.scenario import Scenario, dump_scenario, scenario_from_dict
 from swarm_runtime.wire import keys
 from swarm_runtime.wire.fields import field_docs
+from swarm_runtime.wire.keys import Topic
 from swarm_runtime.world.feed import FeedFrame
 
 log = logging.getLogger(__name__)
@@ -75,10 +76,11 @@ class RecordingError(SwarmError):
     """A recording is missing, not an MCAP file, or not one written by ``--record``."""
 
 
-def recorded_key_exprs(run_id: str) -> tuple[str, ...]:
-    """Key expressions a networked recorder subscribes to besides truth and telemetry:
-    every drone's sensors and every inter-agent topic (``swarm/<run>/drone/*/<topic>``)."""
-    return (keys.sensors_all(run_id), *(keys.swarm_all(run_id, t) for t in keys.LOAD_TOPICS))
+def recorded_key_exprs(run_id: str) -> tuple[tuple[str, Topic], ...]:
+    """(key expression, topic) a networked recorder subscribes to besides truth and
+    telemetry: every drone's sensors and every inter-agent topic."""
+    swarm = tuple((keys.swarm_all(run_id, t), t) for t in keys.LOAD_TOPICS)
+    return ((keys.sensors_all(run_id), Topic.SENSORS), *swarm)
 
 
 def schema_json(kind: type) -> bytes:

@@ -10,13 +10,13 @@ Realtime: it ticks on the wall clock. At the end it publishes the ``end`` contro
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 from swarm_runtime.errors import LaunchError, MessageError
+from swarm_runtime.faults.membership import membership_schedule
 from swarm_runtime.net.transport import Bus, SessionConfig, open_session
 from swarm_runtime.process import ParentWatch
 from swarm_runtime.scenario import Scenario
@@ -70,24 +70,6 @@ def wait_for_agents(live: _Liveness, n: int, timeout_s: float) -> None:
         live.changed.clear()
 
 
-def membership_schedule(sc: Scenario) -> dict[int, list[tuple[int, bool]]]:
-    """Frames at which an agent must be gone (crash) or present (restart, late join).
-
-    The world waits for these changes before it publishes the frame, so lockstep runs with
-    crashes and late joins are reproducible; the launcher applies them one frame earlier.
-    """
-    out: dict[int, list[tuple[int, bool]]] = {}
-    rate = sc.rate_hz
-    for c in sc.faults.crashes:
-        out.setdefault(int(math.ceil(c.at_s * rate)), []).append((c.drone, False))
-        if c.restart_after_s is not None:
-            at = int(math.ceil((c.at_s + c.restart_after_s) * rate))
-            out.setdefault(at, []).append((c.drone, True))
-    for lj in sc.faults.late_joins:
-        out.setdefault(int(math.ceil(lj.at_s * rate)), []).append((lj.drone, True))
-    return out
-
-
 def _wait_membership(live: _Liveness, drone: int, present: bool, timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
     while (drone in live.snapshot()) != present:
@@ -111,7 +93,6 @@ def run_world(
     changes; lockstep barrier on telemetry, or the wall clock in realtime mode.
     """
     sc, n = scenario, scenario.n_drones
-    stats = WorldStats()
     with open_session(session) as zs:
         bus = Bus(zs)
         try:
@@ -124,41 +105,53 @@ def run_world(
             for drone in range(n):
                 bus.declare_publisher(keys.sensors(run_id, drone))
             time.sleep(START_SETTLE_S)
-            done: dict[int, set[int]] = {}
-            t0: float | None = None  # the realtime clock starts with the first frame out
-            parent = ParentWatch()
-            schedule = membership_schedule(sc)
-            for ff in world_feed(sc) if frames is None else frames:
-                k = ff.truth.frame
-                for drone, present in schedule.get(k, []):
-                    _wait_membership(live, drone, present, sc.network.start_timeout_s)
-                if parent.gone():
-                    log.warning("world: the launcher is gone; stopping")
-                    break
-                if t0 is None:
-                    # the first frame is computed only now (the forest, the first ray
-                    # casts: tens of ms); a clock started before it squeezed frames 0-2
-                    t0 = time.monotonic() - k * sc.dt_s
-                bus.put(keys.truth(run_id), encode(ff.truth), Topic.TRUTH, metered=False)
-                for msg in ff.sensors:
-                    bus.put(keys.sensors(run_id, msg.drone), encode(msg), Topic.SENSORS)
-                if sc.mode == "lockstep":
-                    if not _barrier(bus, live, done, k, sc.network.lockstep_timeout_s):
-                        stats.barrier_timeouts += 1
-                else:
-                    _drain(bus, done)
-                    lag = time.monotonic() - (t0 + (k + 1) * sc.dt_s)
-                    if lag < 0:
-                        time.sleep(-lag)
-                    else:
-                        stats.deadline_misses += 1
-                stats.frames += 1
+            stats = _publish_frames(
+                sc, bus, live, run_id, world_feed(sc) if frames is None else frames
+            )
             if sc.mode == "realtime":
                 time.sleep(1.5)  # quiet before the end: links idle, counters settle
             bus.put(keys.control(run_id), encode(ControlMsg("end", stats.frames)), Topic.CONTROL)
             time.sleep(0.2)
         finally:
             bus.close()
+    return stats
+
+
+def _publish_frames(
+    sc: Scenario, bus: Bus, live: _Liveness, run_id: str, frames: Iterable[FeedFrame]
+) -> WorldStats:
+    """Publish every frame: after its membership changes, then the lockstep barrier or
+    the realtime clock."""
+    stats = WorldStats()
+    done: dict[int, set[int]] = {}
+    t0: float | None = None  # the realtime clock starts with the first frame out
+    parent = ParentWatch()
+    schedule = membership_schedule(sc)
+    for ff in frames:
+        k = ff.truth.frame
+        for drone, present in schedule.get(k, []):
+            _wait_membership(live, drone, present, sc.network.start_timeout_s)
+        if parent.gone():
+            log.warning("world: the launcher is gone; stopping")
+            break
+        if t0 is None:
+            # the first frame is computed only now (the forest, the first ray casts: tens
+            # of ms); a clock started before it squeezed frames 0-2
+            t0 = time.monotonic() - k * sc.dt_s
+        bus.put(keys.truth(run_id), encode(ff.truth), Topic.TRUTH, metered=False)
+        for msg in ff.sensors:
+            bus.put(keys.sensors(run_id, msg.drone), encode(msg), Topic.SENSORS)
+        if sc.mode == "lockstep":
+            if not _barrier(bus, live, done, k, sc.network.lockstep_timeout_s):
+                stats.barrier_timeouts += 1
+        else:
+            _drain(bus, done)
+            lag = time.monotonic() - (t0 + (k + 1) * sc.dt_s)
+            if lag < 0:
+                time.sleep(-lag)
+            else:
+                stats.deadline_misses += 1
+        stats.frames += 1
     return stats
 
 

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_runtime.scenario import Scenario, UwbFault
+from swarm_runtime.faults.sensors import black_out, camera_at, uwb_faults
+from swarm_runtime.scenario import Scenario
 from swarm_runtime.scenario.formation import formation_poses_w, frame_times_s
 from swarm_runtime.world.forest import make_obstacles
 from swarm_runtime.world.sensors import detections, pvo_increments, uwb_ranges
@@ -111,33 +112,10 @@ class World:
             prev = all_poses[k - 1] if k > 0 else None
             dT = pvo_increments(prev, poses, sens.pvo, rng_pvo)
             ranges = uwb_ranges(poses[:, :3, 3], blocked, sens.uwb, rng_uwb)
-            camera = sens.camera
-            for fb in faults.fake_bursts:
-                if fb.start_s <= t <= fb.end_s:
-                    camera = camera.model_copy(update={"fake_prob": fb.fake_prob})
-            dets = detections(poses, visible, camera, rng_cam)
-            ranges = _uwb_faults(ranges, float(t), faults.uwb_faults, rng_faults)
-            for cb in faults.camera_blackouts:
-                if cb.start_s <= t <= cb.end_s:
-                    for d in cb.drones:
-                        if d < len(dets):
-                            dets[d] = (np.zeros((0, 3)), np.zeros(0, dtype=np.int64))
+            dets = detections(poses, visible, camera_at(sens.camera, faults, t), rng_cam)
+            ranges = uwb_faults(ranges, float(t), faults.uwb_faults, rng_faults)
+            dets = black_out(dets, faults, t)
             sensors = tuple(
                 DroneSensors(i, dT[i], ranges[i], b, lab) for i, (b, lab) in enumerate(dets)
             )
             yield WorldFrame(k, float(t), poses, visible, sensors, blocked)
-
-
-def _uwb_faults(
-    ranges: np.ndarray, time_s: float, windows: tuple[UwbFault, ...], rng: np.random.Generator
-) -> np.ndarray:
-    """Apply the UWB fault windows in force: extra dropout and a positive bias [m].
-
-    ranges: (N, N) [m], nan = none. The dropout draw has a fixed shape every frame.
-    """
-    u = rng.random(ranges.shape)
-    out = ranges.copy()
-    for w in windows:
-        if w.start_s <= time_s <= w.end_s:
-            out = np.where(u < w.dropout, np.nan, out + w.nlos_bias_m)
-    return out

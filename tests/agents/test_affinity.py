@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 from agents.agent import pin_to_cpu
-from swarm_runtime.run.launch import agent_cpu, pin_agents
+from swarm_runtime.run.supervisor import agent_cpu, pin_agents
 
 
 def test_agents_go_round_robin_over_the_allowed_cpus() -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.agent import REALTIME_POSES_WAIT, REALTIME_PVO_WAIT, Agent
+from agents.agent import REALTIME_POSES_WAIT, REALTIME_PVO_WAIT, Agent, load_solver
 from agents.pacing import STRIDE_START
 from swarm_runtime.net.metering import Meter
 from swarm_runtime.net.transport import Inbound
@@ -99,6 +99,7 @@ def test_a_pgo_predicted_to_end_past_the_period_is_skipped_and_the_prediction_de
 
 
 def test_a_late_frame_widens_the_stride_and_pgos_in_time_narrow_it() -> None:
+    load_solver()  # as join() does: the first PGO must not pay scipy's import (0.25-1.5 s)
     sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime"])
     agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
     assert agent.pacer.stride == STRIDE_START

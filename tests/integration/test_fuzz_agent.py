@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 from swarm_runtime.errors import MessageError
 from swarm_runtime.net.transport import SessionConfig, free_tcp_port, open_session
-from swarm_runtime.run.launch import Child, stop_children
+from swarm_runtime.run.supervisor import Child, stop_children
 from swarm_runtime.wire import PosesMsg, PvoMsg, SensorsMsg, TelemetryMsg, decode, encode, keys
 from swarm_runtime.wire.keys import Topic
 

@@ -19,13 +19,10 @@ from cryptography import x509
 from cryptography.exceptions import InvalidSignature
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
+from swarm_runtime.cli.nodes import add_certs_parser
 from swarm_runtime.errors import LaunchError, SecurityError
-from swarm_runtime.net.security import (
-    access_control,
-    add_certs_command,
-    make_certs,
-    tls_options,
-)
+from swarm_runtime.net.certs import make_certs
+from swarm_runtime.net.security import access_control, tls_options
 from swarm_runtime.net.transport import SessionConfig, free_tcp_port, open_session
 
 RUN = "sec"
@@ -166,7 +163,7 @@ def test_make_certs_hosts_and_refusals(tmp_path: Path) -> None:
 
 def test_cmd_certs_prints_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     parser = argparse.ArgumentParser(prog="swarm")
-    add_certs_command(parser.add_subparsers(dest="command"))
+    add_certs_parser(parser.add_subparsers(dest="command"))
     out = tmp_path / "certs"
     args = parser.parse_args(["certs", "--drones", "3", "--out", str(out), "--host", "a.lan"])
     assert args.func(args) == 0

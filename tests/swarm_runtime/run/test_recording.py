@@ -107,7 +107,7 @@ def test_schemas_describe_every_field_from_its_declaration() -> None:
 
 
 def test_recorded_key_exprs_cover_sensors_and_swarm_topics() -> None:
-    exprs = [zenoh.KeyExpr(e) for e in recorded_key_exprs("r1")]
+    exprs = [zenoh.KeyExpr(e) for e, _ in recorded_key_exprs("r1")]
     wanted = [keys.sensors("r1", 7)] + [keys.swarm("r1", 7, t) for t in keys.LOAD_TOPICS]
     for key in wanted:
         assert any(e.intersects(zenoh.KeyExpr(key)) for e in exprs), key

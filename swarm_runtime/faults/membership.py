@@ -1,0 +1,27 @@
+"""Membership faults: agents that crash (and restart) or join late, frame by frame.
+
+The launcher kills and starts the agent processes (run/launch.py, its supervisor) one
+frame before the change; the world waits for each change before it publishes the frame
+(world/node.py), so lockstep runs with crashes and late joins are reproducible.
+"""
+
+from __future__ import annotations
+
+import math
+
+from swarm_runtime.scenario import Scenario
+
+
+def membership_schedule(sc: Scenario) -> dict[int, list[tuple[int, bool]]]:
+    """Frames at which an agent must be gone (crash) or present (restart, late join):
+    frame -> [(drone, present)]."""
+    out: dict[int, list[tuple[int, bool]]] = {}
+    rate = sc.rate_hz
+    for c in sc.faults.crashes:
+        out.setdefault(int(math.ceil(c.at_s * rate)), []).append((c.drone, False))
+        if c.restart_after_s is not None:
+            at = int(math.ceil((c.at_s + c.restart_after_s) * rate))
+            out.setdefault(at, []).append((c.drone, True))
+    for lj in sc.faults.late_joins:
+        out.setdefault(int(math.ceil(lj.at_s * rate)), []).append((lj.drone, True))
+    return out
