@@ -171,7 +171,7 @@ def _supervise(
     world: Child,
     sup: Supervisor,
     failures: list[str],
-    on_progress: Callable[[Recorder, int], None] | None,
+    on_progress: OnProgress | None,
     stop: threading.Event,
 ) -> bool:
     """Record until the world exits; True when it finished normally. Raises
@@ -184,7 +184,10 @@ def _supervise(
         while item is not None:
             _record(rec, tap, item)
             item = bus.get(0.0)
-        frame = max(rec.frames_done, default=-1)
+        # the last frame every running agent reported: a fault due at it never cuts an
+        # agent's frame short (the first report of a frame raced the others' before)
+        need = sup.running()
+        frame = max((f for f, n in rec.frames_done.items() if n >= need), default=-1)
         sup.tick(frame, failures)
         now = time.monotonic()
         if on_progress is not None and now - last_progress > 0.2:

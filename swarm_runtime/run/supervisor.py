@@ -130,6 +130,10 @@ class Supervisor:
             if i not in self.late:
                 self.start_agent(i, rejoin=False)
 
+    def running(self) -> int:
+        """How many agent processes are running now."""
+        return sum(1 for c in self.agents.values() if c.proc.poll() is None)
+
     def tick(self, frame: int, failures: list[str]) -> None:
         """Apply the events due by ``frame`` and react to agents that died."""
         while self.events and self.events[0][0] <= frame:
