@@ -56,7 +56,7 @@ REALTIME_POSES_WAIT = 0.6
 # a realtime PGO must be predicted to end by this fraction of the period; the rest is a
 # margin for the telemetry's way out and the prediction's error (measured at 16 drones:
 # 0.95 left 3-11% of the frames late, 0.85 0.1-2.3%, 0.8 1.2-2.5% and, with the initial
-# guess below, 0.2-0.9%; docs/performance.md)
+# guess below, 0.2-0.9%; docs/performance-log.md)
 REALTIME_PGO_END = 0.8
 REALTIME_NARROW_END = 0.7  # a PGO that ended by this fraction narrows the agent's stride
 REALTIME_FIRST_PGO = 0.25  # until one is measured, a PGO is assumed to take this fraction

@@ -18,7 +18,7 @@ Measured at 16 drones on the 2 cores, against skipping by the predicted wall tim
 (where every agent retried its PGO on the same frames and they ran late together): late
 frames 6.0 and 5.3% against 30.2% twice, the stride alone; with the realtime PGO capped
 at 3 evaluations, the PGO to end by 80% of the period and the states staggered,
-0.2-0.5% (docs/performance.md has every run).
+0.2-0.5% (docs/performance-log.md has every run).
 """
 
 from __future__ import annotations

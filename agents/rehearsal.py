@@ -6,7 +6,7 @@ and the matcher's first calls build caches and look up LAPACK routines. Measured
 process on the 16-drone forest of ``benchmarks/frame.py``: the first PGO solve took 20 ms
 with the solver's modules already imported, the next drones' first solves 9-12 ms, and a
 warm solve 5 ms. Paid on frame 0 by every agent at once, that made the first frames late
-(docs/performance.md). The rehearsal pays it before the agent declares itself ready, on a
+(docs/performance-log.md). The rehearsal pays it before the agent declares itself ready, on a
 frame of the take-off plan that involves no ground truth, and then is thrown away.
 """
 
