@@ -14,6 +14,7 @@ from swarm_runtime.scenario import load_scenario
 
 if TYPE_CHECKING:
     from swarm_runtime.net.transport import SessionConfig
+    from swarm_runtime.run.result import OnProgress, RunResult
 
 log = logging.getLogger("swarm")
 
@@ -111,6 +112,23 @@ def cmd_feed(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_record(args: argparse.Namespace) -> int:
+    from swarm_runtime.cli.runs import execute, fresh_run_dir
+    from swarm_runtime.run.record import record_swarm
+    from swarm_runtime.run.result import default_run_dir
+
+    sc = load_scenario(args.scenario, args.set)
+    run_dir = Path(args.out) if args.out else default_run_dir(sc.name, kind="recorded")
+    if not fresh_run_dir(run_dir, args.force):
+        return 2
+    session = session_config(args, "client")
+
+    def go(on_progress: OnProgress) -> RunResult:
+        return record_swarm(sc, session, args.run_id, run_dir, args.record, on_progress)
+
+    return execute(sc, run_dir, go)
+
+
 def cmd_world(args: argparse.Namespace) -> int:
     from swarm_runtime.world.node import run_world
 
@@ -138,6 +156,15 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--mode", choices=("lockstep", "realtime"))
     w.add_argument("--run-id", help="key namespace of the run")
     w.set_defaults(func=cmd_world)
+
+    rc = sub.add_parser("record", help="record a swarm running on a network into a run directory")
+    scenario_args(rc)
+    add_network_arguments(rc, "Zenoh endpoint (the swarm's router)")
+    rc.add_argument("--run-id", required=True, help="key namespace of the run to record")
+    rc.add_argument("--out", help="run directory (default runs/<name>-recorded-<time>)")
+    rc.add_argument("--force", action="store_true", help="write into a non-empty --out")
+    rc.add_argument("--record", action="store_true", help="also write recording.mcap")
+    rc.set_defaults(func=cmd_record)
 
     a = sub.add_parser("agent", help="run one drone agent (same as python -m agents)")
     add_agent_arguments(a)

@@ -53,7 +53,7 @@ def _progress_run(sc: Scenario, run: object) -> object:
     )
 
 
-def _fresh_run_dir(run_dir: Path, force: bool) -> bool:
+def fresh_run_dir(run_dir: Path, force: bool) -> bool:
     if run_dir.exists() and any(run_dir.iterdir()) and not force:
         print(
             f"error: {run_dir} exists and is not empty; choose another --out or add --force",
@@ -64,7 +64,7 @@ def _fresh_run_dir(run_dir: Path, force: bool) -> bool:
     return True
 
 
-def _execute(sc: Scenario, run_dir: Path, go: Callable[[OnProgress], RunResult]) -> int:
+def execute(sc: Scenario, run_dir: Path, go: Callable[[OnProgress], RunResult]) -> int:
     """Run ``go(on_progress)`` under a progress bar, then write and print the report."""
     from rich.progress import Progress
 
@@ -94,7 +94,7 @@ def _execute(sc: Scenario, run_dir: Path, go: Callable[[OnProgress], RunResult])
 def cmd_run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario, _overrides(args))
     run_dir = Path(args.out) if args.out else default_run_dir(sc.name)
-    if not _fresh_run_dir(run_dir, args.force):
+    if not fresh_run_dir(run_dir, args.force):
         return 2
     scenario_file = run_dir / "scenario.yaml"
     scenario_file.write_text(dump_scenario(sc), encoding="utf-8")
@@ -110,7 +110,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         return run_swarm(sc, scenario_file, run_dir, on_progress=on_progress, record=args.record)
 
-    return _execute(sc, run_dir, go)
+    return execute(sc, run_dir, go)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -120,9 +120,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     recording = read_recording(Path(args.recording))
     sc = replay_scenario(recording, _overrides(args))
     run_dir = Path(args.out) if args.out else default_run_dir(sc.name, kind="replay")
-    if not _fresh_run_dir(run_dir, args.force):
+    if not fresh_run_dir(run_dir, args.force):
         return 2
-    return _execute(sc, run_dir, lambda on: replay(recording, sc, run_dir, args.offline, on))
+    return execute(sc, run_dir, lambda on: replay(recording, sc, run_dir, args.offline, on))
 
 
 def cmd_export_tum(args: argparse.Namespace) -> int:

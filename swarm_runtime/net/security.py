@@ -3,8 +3,8 @@
 Three pieces, each a pure builder the CLI wires together (see docs/security.md):
 
 - :func:`swarm_runtime.net.certs.make_certs` writes a private CA and one leaf certificate
-  per identity (``drone-0`` .. ``drone-{N-1}``, ``world``, ``router``, ``monitor``); the
-  identity is the certificate's common name, which is what Zenoh's ACL matches
+  per identity (``drone-0`` .. ``drone-{N-1}``, ``world``, ``router``, ``monitor``,
+  ``recorder``); the identity is the certificate's common name, which is what Zenoh's ACL matches
   (``cert_common_names``).
 - :func:`tls_options` gives the ``transport/link/...`` entries of one process's Zenoh
   config (``SessionConfig.options``): TLS only, mutual authentication, names verified.
@@ -35,7 +35,8 @@ CA_NAME = "ca"
 WORLD = "world"
 ROUTER = "router"
 MONITOR = "monitor"
-DEFAULT_EXTRA = (WORLD, ROUTER, MONITOR)
+RECORDER = "recorder"
+DEFAULT_EXTRA = (WORLD, ROUTER, MONITOR, RECORDER)
 DEFAULT_HOSTS = ("localhost", "127.0.0.1")
 CA_DAYS = 3650  # [days] validity of the CA
 LEAF_DAYS = 365  # [days] validity of a leaf certificate
@@ -145,7 +146,7 @@ def _role_rules(run_id: str, names: list[str]) -> tuple[list[dict[str, Any]], li
     policies = [
         {"id": "everyone", "rules": ["learn-subscribers"], "subjects": names},
         _policy(WORLD, world),
-        _policy(MONITOR, monitor, ROUTER),
+        _policy(MONITOR, monitor, ROUTER, RECORDER),
     ]
     return everyone + world + monitor + shared, policies
 
@@ -174,9 +175,9 @@ def access_control(run_id: str, drones: int) -> dict[str, Any]:
       ``swarm/<run>/**``, its own sensors ``sim/<run>/drone/k/**`` and ``sim/<run>/control``
       (not the ground truth, nor other drones' sensors);
     - ``world`` puts on ``sim/<run>/**``, reads ``tele/<run>/**`` and the liveliness tokens;
-    - ``monitor`` only reads ``sim/``, ``swarm/`` and ``tele/`` of the run; so does a
-      remote ``router`` identity (a peer-mode launcher recording the run: a router sees
-      all traffic anyway), which writes nothing;
+    - ``monitor`` only reads ``sim/``, ``swarm/`` and ``tele/`` of the run; so do the
+      ``recorder`` (``swarm record``) and a remote ``router`` identity (a peer-mode
+      launcher recording the run: a router sees all traffic anyway); none writes;
     - everyone is told about subscribers in the run's namespaces (egress
       ``declare_subscriber``), without which publishers under deny-by-default send nothing.
 
@@ -188,7 +189,7 @@ def access_control(run_id: str, drones: int) -> dict[str, Any]:
             f"run id {run_id!r} cannot be used in ACL key expressions: use one key chunk "
             "without '/', '*', '$', '#' or '?'"
         )
-    names = identities(drones, (WORLD, ROUTER, MONITOR))
+    names = identities(drones, DEFAULT_EXTRA)
     rules, policies = _role_rules(run_id, names)
     for k in range(drones):
         drone_rules, policy = _drone_rules(run_id, k)

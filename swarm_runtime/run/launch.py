@@ -16,20 +16,17 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from types import FrameType
 
-from swarm_runtime.errors import LaunchError, MessageError
-from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, free_tcp_port, open_session
+from swarm_runtime.errors import LaunchError
+from swarm_runtime.net.transport import Bus, SessionConfig, free_tcp_port, open_session
+from swarm_runtime.run.record import RunTap, stop_on_signal
 from swarm_runtime.run.recorder import Recorder
-from swarm_runtime.run.recording import RECORDING_NAME, McapRecorder, recorded_key_exprs
+from swarm_runtime.run.recording import RECORDING_NAME, McapRecorder
 from swarm_runtime.run.result import OnProgress, RunResult
 from swarm_runtime.run.supervisor import GRACE_S, Child, Supervisor, spawn, stop_children
 from swarm_runtime.scenario import Scenario
-from swarm_runtime.wire import TelemetryMsg, TruthMsg, decode, keys
-from swarm_runtime.wire.keys import Topic
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +47,8 @@ class _Topology:
 
 
 def _topology(sc: Scenario) -> _Topology:
-    """``network.mode``: a router the launcher hosts (or joins, ``router_endpoint``), or a
+    """``network.mode``: a router the launcher hosts (or, with ``router_endpoint``, one
+    that everyone joins, the launcher as a client), or a
     full peer mesh on loopback: process k listens on its own port and connects to all
     earlier ones (launcher, world, agents); gossip completes the picture."""
     if sc.network.mode == "peer":
@@ -65,10 +63,15 @@ def _topology(sc: Scenario) -> _Topology:
                 for i in range(sc.n_drones)
             },
         )
-    endpoint = sc.network.router_listen or f"tcp/127.0.0.1:{free_tcp_port()}"
-    connect = sc.network.router_endpoint or endpoint.replace("/0.0.0.0:", "/127.0.0.1:")
+    if sc.network.router_endpoint is not None:  # a router of the user's: everyone joins it
+        connect = sc.network.router_endpoint
+        launcher = SessionConfig(mode="client", connect=(connect,))
+    else:
+        endpoint = sc.network.router_listen or f"tcp/127.0.0.1:{free_tcp_port()}"
+        connect = endpoint.replace("/0.0.0.0:", "/127.0.0.1:")
+        launcher = SessionConfig(mode="router", listen=(endpoint,))
     return _Topology(
-        SessionConfig(mode="router", listen=(endpoint,)),
+        launcher,
         f"router {connect}",
         ["--connect", connect],
         {i: ["--connect", connect] for i in range(sc.n_drones)},
@@ -99,30 +102,24 @@ def run_swarm(
     net = _topology(sc)
     rec = Recorder(run_dir, sc, pgo=sc.pgo.enabled, network=net.name)
     tap = McapRecorder(run_dir / RECORDING_NAME, sc, run_id, net.name) if record else None
+    run = RunTap(rec, tap)
     common = ["--scenario", str(scenario_file), "--run-id", run_id]
     feeder = feeder_argv or [sys.executable, "-m", "swarm_runtime.cli", "world", str(scenario_file)]
     sup = Supervisor(sc, common, net.agents, log_dir)
     failures: list[str] = []
     t0, finished = time.perf_counter(), False
-    # Ctrl-C and SIGTERM only set a flag that the supervision loop checks: an exception
-    # raised at an arbitrary bytecode can leave the inbox queue's lock held (inside
-    # Queue.get), and Zenoh's callback threads then block on it, so undeclaring the
-    # subscribers hangs (seen in CI: the launcher outlived a SIGINT by 15-30 s).
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, _flag(stop)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, stop_on_signal(stop)) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         with open_session(net.launcher) as zs:
             bus = Bus(zs)
             try:
-                bus.subscribe(keys.truth(run_id), Topic.TRUTH)
-                bus.subscribe(keys.telemetry_all(run_id), Topic.TELEMETRY)
-                for key_expr, topic in recorded_key_exprs(run_id) if tap is not None else ():
-                    bus.subscribe(key_expr, topic)
+                run.subscribe(bus, run_id)
                 sup.start()
                 world_argv = [*feeder, "--run-id", run_id, *net.world]
                 world = spawn("world", world_argv, log_dir)
                 sup.all.append(world)
-                finished = _supervise(bus, rec, tap, world, sup, failures, on_progress, stop)
+                finished = _supervise(bus, run, world, sup, failures, on_progress, stop)
             finally:
                 bus.close()
     except (KeyboardInterrupt, _InterruptedError):
@@ -132,42 +129,28 @@ def run_swarm(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         stop_children(sup.all, grace_s=GRACE_S if finished else 0.5)
-        result = _close(rec, tap, sup, finished, time.perf_counter() - t0, failures)
+        result = _close(run, sup, finished, time.perf_counter() - t0, failures)
     return result
 
 
 def _close(
-    rec: Recorder,
-    tap: McapRecorder | None,
-    sup: Supervisor,
-    finished: bool,
-    wall_s: float,
-    failures: list[str],
+    run: RunTap, sup: Supervisor, finished: bool, wall_s: float, failures: list[str]
 ) -> RunResult:
     """Finalize the run directory (run.json, the recording) once every child is reaped."""
-    frames = sum(1 for v in rec.frames_done.values() if v >= rec.scenario.n_drones)
+    rec = run.rec
+    frames = len(rec.complete_frames())
     exit_codes = {c.name: c.proc.returncode for c in sup.all}
     extra = {"exit_codes": exit_codes, "failures": failures, "restarts": sup.restarts}
-    if tap is not None:
-        tap.close()
+    if run.tap is not None:
+        run.tap.close()
         extra["recording"] = RECORDING_NAME
     rec.close(wall_s, finished, extra)
     return RunResult(rec.run_dir, finished, frames, wall_s, tuple(failures))
 
 
-def _flag(stop: threading.Event) -> Callable[[int, FrameType | None], None]:
-    """A signal handler that sets ``stop`` (the loop raises _InterruptedError there)."""
-
-    def handler(_signum: int, _frame: FrameType | None) -> None:
-        stop.set()
-
-    return handler
-
-
 def _supervise(
     bus: Bus,
-    rec: Recorder,
-    tap: McapRecorder | None,
+    run: RunTap,
     world: Child,
     sup: Supervisor,
     failures: list[str],
@@ -176,14 +159,11 @@ def _supervise(
 ) -> bool:
     """Record until the world exits; True when it finished normally. Raises
     _InterruptedError once ``stop`` is set (Ctrl-C, SIGTERM)."""
-    last_progress = 0.0
+    last_progress, rec = 0.0, run.rec
     while True:
         if stop.is_set():
             raise _InterruptedError()
-        item = bus.get(0.05)
-        while item is not None:
-            _record(rec, tap, item)
-            item = bus.get(0.0)
+        run.drain(bus, 0.05)
         # the last frame every running agent reported: a fault due at it never cuts an
         # agent's frame short (the first report of a frame raced the others' before)
         need = sup.running()
@@ -196,28 +176,11 @@ def _supervise(
         code = world.proc.poll()
         if code is not None:
             time.sleep(0.2)
-            item = bus.get(0.2)
-            while item is not None:
-                _record(rec, tap, item)
-                item = bus.get(0.05)
+            run.drain(bus, 0.2)
             if code != 0:
                 failures.append(f"world exited with status {code} (see logs/world.log)")
                 raise LaunchError(failures[-1])
             return True
-
-
-def _record(rec: Recorder, tap: McapRecorder | None, item: Inbound) -> None:
-    try:
-        msg = decode(item.payload)
-    except MessageError as err:
-        log.warning("recorder dropped a malformed %s message: %s", item.topic, err)
-        return
-    if isinstance(msg, TruthMsg):
-        rec.on_truth(msg)
-    elif isinstance(msg, TelemetryMsg):
-        rec.on_telemetry(msg)
-    if tap is not None:
-        tap.write(item.key, item.payload, msg)
 
 
 __all__ = ["run_swarm"]

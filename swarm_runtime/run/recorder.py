@@ -95,6 +95,8 @@ class Recorder:
         self._comm_acc: dict[tuple[int, int, str], list[int]] = defaultdict(lambda: [0, 0, 0, 0])
         self._flushed_second = -1
         self.frames_done: dict[int, int] = defaultdict(int)  # frame -> agents recorded
+        self._seen: set[tuple[int, int]] = set()  # (frame, drone) of every telemetry taken
+        self.duplicates = 0  # telemetry of a (frame, drone) already recorded
         self.last_rpe: float = float("nan")
         self._sq_err = 0.0
         self._n_err = 0
@@ -116,7 +118,17 @@ class Recorder:
         for tel in self._pending.pop(msg.frame, []):
             self._write(tel)
 
+    def complete_frames(self) -> list[int]:
+        """The frames every drone of the scenario has reported."""
+        n = self.scenario.n_drones
+        return [f for f, count in self.frames_done.items() if count >= n]
+
     def on_telemetry(self, msg: TelemetryMsg) -> None:
+        """Record one agent's frame (once: a repeated (frame, drone) is ignored)."""
+        if (msg.frame, msg.drone) in self._seen:
+            self.duplicates += 1
+            return
+        self._seen.add((msg.frame, msg.drone))
         if msg.frame in self._truth:
             self._write(msg)
         else:

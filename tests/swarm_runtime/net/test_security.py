@@ -168,8 +168,9 @@ def test_cmd_certs_prints_one_line(tmp_path: Path, capsys: pytest.CaptureFixture
     args = parser.parse_args(["certs", "--drones", "3", "--out", str(out), "--host", "a.lan"])
     assert args.func(args) == 0
     line = capsys.readouterr().out.strip()
-    assert "\n" not in line and "6 certificates" in line and "drone-0..drone-2" in line
+    assert "\n" not in line and "7 certificates" in line and "drone-0..drone-2" in line
     assert (out / "drone-2.pem").is_file() and (out / "monitor-key.pem").is_file()
+    assert (out / "recorder.pem").is_file()
     with pytest.raises(SecurityError, match="--force"):
         args.func(args)
 
