@@ -29,7 +29,7 @@ from frame import run  # noqa: E402
 
 import estimator.local as local  # noqa: E402
 from estimator.pgo import PgoConfig, PoseGraph, SolveResult  # noqa: E402
-from estimator.pgo.solver import _Problem  # noqa: E402
+from estimator.pgo.problem import Problem  # noqa: E402
 from swarm_runtime.process import tune_allocator  # noqa: E402
 
 Recorded = list[tuple[PoseGraph, PgoConfig]]
@@ -65,9 +65,8 @@ def time_solves(graphs: Recorded, solver: str) -> tuple[float, float]:
 
 
 def sizes_of(g: PoseGraph) -> dict[str, int]:
-    prob = _Problem(g)
-    factors = g.n_vars + g.obs_idx.size + g.range_idx.size + g.share_src.size
-    factors += g.pair_src.size + (1 if g.ego_sigma is not None else 0)
+    prob = Problem(g)
+    factors = g.n_vars + sum(b.size for b in g.factors) + (1 if g.ego_sigma is not None else 0)
     return {"unknowns": prob.n_x, "factors": factors, "residuals": prob.n_res}
 
 

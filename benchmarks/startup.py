@@ -53,8 +53,7 @@ with open_session(SessionConfig(mode="peer", listen=("tcp/127.0.0.1:" + sys.argv
     import numpy as np
     from estimator.pgo import PoseGraph, solve
     p = sc.n_drones - 1
-    g = PoseGraph.from_priors(np.tile(np.eye(3), (p, 1, 1)), np.ones((p, 3)),
-                              np.ones(p), np.ones(p))
+    g = PoseGraph(np.tile(np.eye(3), (p, 1, 1)), np.ones((p, 3)), np.ones(p), np.ones(p))
     solve(g)
     bus.close()
 print(json.dumps({"rss_ready": rss_ready, "rss": hwm()}))

@@ -16,30 +16,29 @@ from __future__ import annotations
 import numpy as np
 
 from estimator.geometry import so3_exp
+from estimator.pgo.factors import DetectionFactors, RangeFactors
 
 
 def kalman_update(
     T: np.ndarray,
     cov_joint: np.ndarray,
-    obs_idx: np.ndarray,
-    obs_t: np.ndarray,
-    obs_var: np.ndarray,
-    range_idx: np.ndarray,
-    range_m: np.ndarray,
-    range_var: float,
+    detections: DetectionFactors,
+    ranges: RangeFactors,
     huber_delta: float = 2.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Fuse position and range measurements with the joint prior.
 
     T: (P, 4, 4) prior poses of the neighbours [observer body frame]. cov_joint: (6P, 6P)
-    prior covariance over [phi_j (rad), t_j (m)] per neighbour. obs_idx: (M,) neighbours
-    with a matched detection, obs_t: (M, 3) its position [m], obs_var: (M,) isotropic
-    variance [m^2]. range_idx: (K,) neighbours with a UWB range, range_m: (K,) [m],
-    range_var: range variance [m^2]. Returns the posterior (P, 4, 4) poses and (6P, 6P)
-    covariance (new arrays; the inputs are not changed).
+    prior covariance over [phi_j (rad), t_j (m)] per neighbour. detections: the PGO's
+    detection factors of the frame (M matched neighbours, positions [m; observer body
+    frame], isotropic variances [m^2]); ranges: its UWB range factors (K neighbours, [m],
+    variances [m^2]). Only their data are read: the update linearizes them itself (its
+    rows are not whitened). Returns the posterior (P, 4, 4) poses and (6P, 6P) covariance
+    (new arrays; the inputs are not changed).
     """
     p = T.shape[0]
     t = T[:, :3, 3]
+    obs_idx, range_idx = detections.idx, ranges.idx
     m, k = obs_idx.size, range_idx.size
     rows = 3 * m + k
     if rows == 0:
@@ -50,15 +49,15 @@ def kalman_update(
     if m:
         r3 = np.arange(3 * m)
         H[r3, (6 * np.repeat(obs_idx, 3) + 3 + np.tile(np.arange(3), m))] = 1.0
-        nu[: 3 * m] = (obs_t - t[obs_idx]).reshape(-1)
-        var[: 3 * m] = np.repeat(obs_var, 3)
+        nu[: 3 * m] = (detections.t - t[obs_idx]).reshape(-1)
+        var[: 3 * m] = np.repeat(detections.var, 3)
     if k:
         tk = t[range_idx]
         dist = np.maximum(np.linalg.norm(tk, axis=1), 1e-6)
         rk = 3 * m + np.arange(k)
         H[rk[:, None], 6 * range_idx[:, None] + 3 + np.arange(3)] = tk / dist[:, None]
-        nu[3 * m :] = range_m - dist
-        var[3 * m :] = range_var
+        nu[3 * m :] = ranges.d - dist
+        var[3 * m :] = ranges.var
     PHt = cov_joint @ H.T  # (6P, rows)
     s = np.einsum("ij,ji->i", H, PHt) + var  # innovation variances, one by one
     z = np.abs(nu) / np.sqrt(s)

@@ -28,6 +28,7 @@ import numpy as np
 from estimator.geometry import make_pose
 from estimator.kalman import kalman_update
 from estimator.matching.base import Matcher, MatchInput, MatchResult
+from estimator.pgo.factors import DetectionFactors, PairRangeFactors, RangeFactors, ShareFactors
 from estimator.pgo.graph import PgoConfig, PoseGraph, SolveResult
 from estimator.propagation import (
     ProcessNoise,
@@ -319,51 +320,46 @@ class LocalEstimator:
 
     def _kalman(self, fe: FrontEnd, joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The frame's own matches and ranges fused with ``joint`` (6P, 6P), the PGO's
-        variances (:func:`estimator.kalman.kalman_update`)."""
-        cfg, match = self.config, fe.match
-        m = np.flatnonzero(match.matched)
-        r = np.flatnonzero(np.isfinite(fe.ranges_m)) if cfg.use_ranges else np.zeros(0, int)
-        return kalman_update(
-            fe.T_prior,
-            joint,
-            m,
-            match.position[m],
-            np.maximum(match.variance[m] * cfg.observation_var_scale, MIN_VAR_M2),
-            r,
-            fe.ranges_m[r],
-            max(cfg.uwb_sigma_m**2, MIN_VAR_M2),
-            huber_delta=cfg.pgo.huber_delta if cfg.pgo.robust else np.inf,
-        )
+        factors and variances (:func:`estimator.kalman.kalman_update`)."""
+        cfg = self.config
+        delta = cfg.pgo.huber_delta if cfg.pgo.robust else np.inf
+        return kalman_update(fe.T_prior, joint, *self._own_factors(fe), huber_delta=delta)
 
     def step(self, inp: FrameInput, shares: tuple[Share, ...] = ()) -> FrameEstimate:
         """:meth:`predict` then :meth:`update` (shares must be of this frame)."""
         self.predict(inp)
         return self.update(shares)
 
-    def _graph(
-        self, fe: FrontEnd, shares: _Factors | None, pairs: _Factors | None = None
-    ) -> PoseGraph:
+    def _own_factors(self, fe: FrontEnd) -> tuple[DetectionFactors, RangeFactors]:
+        """The frame's matched detections and own UWB ranges as factors."""
         cfg, match, ranges = self.config, fe.match, fe.ranges_m
         m = np.flatnonzero(match.matched)
         r = np.flatnonzero(np.isfinite(ranges)) if cfg.use_ranges else np.zeros(0, np.int64)
-        if shares is None:
-            e = np.zeros(0, dtype=np.int64)
-            shares = (e, e, np.zeros((0, 3)), np.zeros(0))
+        return (
+            DetectionFactors(
+                idx=m,
+                t=match.position[m],
+                var=np.maximum(match.variance[m] * cfg.observation_var_scale, MIN_VAR_M2),
+            ),
+            RangeFactors(idx=r, d=ranges[r], var=np.full(r.size, _uwb_var(cfg))),
+        )
+
+    def _graph(
+        self,
+        fe: FrontEnd,
+        shares: ShareFactors | None = None,
+        pairs: PairRangeFactors | None = None,
+    ) -> PoseGraph:
+        """The frame's pose graph: the priors, then detections, ranges, shares and pair
+        ranges (that order: the residual rows' order), and the ego variable."""
+        cfg = self.config
+        blocks = (*self._own_factors(fe), shares, pairs)
         return PoseGraph(
             prior_R=fe.T_prior[:, :3, :3],
             prior_t=fe.T_prior[:, :3, 3],
             prior_var_t=fe.var_t,
             prior_var_r=np.trace(fe.cov[:, :3, :3], axis1=1, axis2=2) / 3.0,
-            obs_idx=m,
-            obs_t=match.position[m],
-            obs_var=np.maximum(match.variance[m] * cfg.observation_var_scale, MIN_VAR_M2),
-            range_idx=r,
-            range_m=ranges[r],
-            range_var=np.full(r.size, max(cfg.uwb_sigma_m**2, MIN_VAR_M2)),
-            share_src=shares[0],
-            share_dst=shares[1],
-            share_t=shares[2],
-            share_var=np.maximum(shares[3] * cfg.observation_var_scale, MIN_VAR_M2),
+            factors=tuple(b for b in blocks if b is not None),
             prior_sqrt_info=sqrt_information(_inflate(fe.cov, cfg.prior_inflation))
             if fe.cov_joint is None
             else None,
@@ -373,10 +369,6 @@ class LocalEstimator:
             ego_sigma=np.array([cfg.noise.rot_sigma_rad] * 3 + [cfg.noise.trans_sigma_m] * 3)
             if self._ego_on
             else None,
-            pair_src=pairs[0] if pairs else np.zeros(0, np.int64),
-            pair_dst=pairs[1] if pairs else np.zeros(0, np.int64),
-            pair_m=pairs[2][:, 0] if pairs else np.zeros(0),
-            pair_var=pairs[3] if pairs else np.zeros(0),
         )
 
     def _variable(self, drone: int) -> int | None:
@@ -385,38 +377,45 @@ class LocalEstimator:
         v = int(self._slot[d]) if 0 <= d < self._slot.size else -1
         return v if v >= 0 else None
 
-    def _pair_factors(self, shares: tuple[Share, ...]) -> _Factors | None:
-        """Neighbours' own UWB ranges as (src, dst, d (Q, 1), var) pair-range factors."""
-        cfg = self.config
+    def _targets(self, sh: Share) -> tuple[int, np.ndarray, np.ndarray] | None:
+        """The sender's variable, the share's target ids (K,) and which of them are other
+        drones of the swarm (K,) bool; None if the sender is us or unknown."""
+        s = self._variable(sh.src)
+        if s is None:
+            return None
+        ids = np.asarray(sh.ids, dtype=np.int64).reshape(-1)
+        return s, ids, (ids != sh.src) & (ids >= 0) & (ids < self.config.n_drones)
+
+    def _pair_factors(self, shares: tuple[Share, ...]) -> PairRangeFactors | None:
+        """Neighbours' own UWB ranges as pair-range factors; None if there are none."""
         src_l, dst_l, d_l = [], [], []
         for sh in shares:
-            s = self._variable(sh.src)
-            if s is None or sh.ranges_m is None:
+            found = self._targets(sh)
+            if found is None or sh.ranges_m is None:
                 continue
-            ids = np.asarray(sh.ids, dtype=np.int64).reshape(-1)
+            s, ids, ok = found
             d = np.asarray(sh.ranges_m, dtype=float).reshape(-1)
             if d.size != ids.size:
                 continue
-            ok = np.isfinite(d) & (d > 0) & (ids != sh.src) & (ids >= 0) & (ids < cfg.n_drones)
+            ok &= np.isfinite(d) & (d > 0)
             src_l.append(np.full(int(ok.sum()), s))
             dst_l.append(self._slot[ids[ok]])
             d_l.append(d[ok])
         if not src_l or sum(a.size for a in src_l) == 0:
             return None
         d_all = np.concatenate(d_l)
-        var = np.full(d_all.size, max(cfg.uwb_sigma_m**2, MIN_VAR_M2))
-        return np.concatenate(src_l), np.concatenate(dst_l), d_all[:, None], var
+        var = np.full(d_all.size, _uwb_var(self.config))
+        return PairRangeFactors(np.concatenate(src_l), np.concatenate(dst_l), d_all, var)
 
-    def _share_factors(self, shares: tuple[Share, ...]) -> _Factors:
-        """Neighbours' observed same-frame positions as (src, dst, t, var) factor arrays."""
+    def _share_factors(self, shares: tuple[Share, ...]) -> ShareFactors:
+        """Neighbours' observed same-frame positions as share factors (maybe none)."""
         cfg = self.config
         src_l, dst_l, t_l, var_l = [], [], [], []
         for sh in shares:
-            s = self._variable(sh.src)
-            ids = np.asarray(sh.ids, dtype=np.int64).reshape(-1)
-            if s is None or ids.size == 0:
+            found = self._targets(sh)
+            if found is None or found[1].size == 0:
                 continue
-            ok = (ids != sh.src) & (ids >= 0) & (ids < cfg.n_drones)
+            s, ids, ok = found
             ok &= np.asarray(sh.observed, dtype=bool).reshape(-1)
             if not ok.any():
                 continue
@@ -426,16 +425,14 @@ class LocalEstimator:
             var_l.append(np.asarray(sh.var, dtype=float).reshape(-1)[ok] * cfg.share_inflation)
         if not src_l:
             e = np.zeros(0, dtype=np.int64)
-            return e, e, np.zeros((0, 3)), np.zeros(0)
-        return (
-            np.concatenate(src_l),
-            np.concatenate(dst_l),
-            np.concatenate(t_l),
-            np.maximum(np.concatenate(var_l), MIN_VAR_M2),
+            return ShareFactors(e, e, np.zeros((0, 3)), np.zeros(0))
+        var = np.maximum(np.concatenate(var_l), MIN_VAR_M2)
+        return ShareFactors(
+            src=np.concatenate(src_l),
+            dst=np.concatenate(dst_l),
+            t=np.concatenate(t_l),
+            var=np.maximum(var * cfg.observation_var_scale, MIN_VAR_M2),
         )
-
-
-_Factors = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 def solve(graph: PoseGraph, config: PgoConfig) -> SolveResult:
@@ -444,6 +441,11 @@ def solve(graph: PoseGraph, config: PgoConfig) -> SolveResult:
     from estimator.pgo.solver import solve as solve_graph
 
     return solve_graph(graph, config)
+
+
+def _uwb_var(cfg: EstimatorConfig) -> float:
+    """The UWB range variance the PGO and the Kalman update assume [m^2]."""
+    return max(cfg.uwb_sigma_m**2, MIN_VAR_M2)
 
 
 def _inflate(cov: np.ndarray, factor: float) -> np.ndarray:

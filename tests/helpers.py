@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 
 from estimator.geometry import so3_exp
-from estimator.pgo import PoseGraph
+from estimator.pgo import (
+    DetectionFactors,
+    FactorBlock,
+    PoseGraph,
+    RangeFactors,
+    ShareFactors,
+)
+
+F = TypeVar("F", bound=FactorBlock)
 
 
 def numeric_jacobian(
@@ -83,15 +92,21 @@ def truth_graph(
         prior_t=prior_t,
         prior_var_t=np.full(p, prior_var_t),
         prior_var_r=np.full(p, prior_var_r),
-        obs_idx=idx,
-        obs_t=t + rng.normal(scale=meas_noise, size=(p, 3)),
-        obs_var=np.full(p, meas_var),
-        range_idx=idx,
-        range_m=np.linalg.norm(t, axis=1) + rng.normal(scale=meas_noise, size=p),
-        range_var=np.full(p, meas_var),
-        share_src=src_a,
-        share_dst=dst_a,
-        share_t=share_t,
-        share_var=np.full(src_a.size, meas_var),
+        factors=(
+            DetectionFactors(
+                idx, t + rng.normal(scale=meas_noise, size=(p, 3)), np.full(p, meas_var)
+            ),
+            RangeFactors(
+                idx,
+                np.linalg.norm(t, axis=1) + rng.normal(scale=meas_noise, size=p),
+                np.full(p, meas_var),
+            ),
+            ShareFactors(src_a, dst_a, share_t, np.full(src_a.size, meas_var)),
+        ),
     )
     return graph, R, t
+
+
+def factors_of(graph: PoseGraph, kind: type[F]) -> list[F]:
+    """The graph's factor blocks of one kind, in order."""
+    return [b for b in graph.factors if isinstance(b, kind)]

@@ -7,20 +7,17 @@ loads it before it declares itself ready, see ``agents.agent.join``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from estimator.pgo.block import FactorBlock, as_float
+
 ROBUST_METHODS = ("trf", "dogbox")
 SOLVERS = ("preconditioned", "exact")
-
-
-def _f(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    return np.asarray(a, dtype=float).reshape(shape)
-
-
-def _i(a: np.ndarray) -> np.ndarray:
-    return np.asarray(a, dtype=np.int64).reshape(-1)
 
 
 @dataclass(frozen=True)
@@ -31,16 +28,8 @@ class PoseGraph:
     prior_t: (P, 3) prior positions t_k_j [m; k's body frame].
     prior_var_t: (P,) isotropic prior position variance [m^2].
     prior_var_r: (P,) isotropic prior rotation variance [rad^2].
-    obs_idx: (M,) variable index of each detection (mutual-state) measurement.
-    obs_t: (M, 3) measured t_k_j [m; k's body frame].
-    obs_var: (M,) isotropic detection variance [m^2].
-    range_idx: (K,) variable index of each UWB range.
-    range_m: (K,) measured range from k [m].
-    range_var: (K,) range variance [m^2].
-    share_src: (S,) variable index of the sharing neighbour i.
-    share_dst: (S,) variable index of target j, or -1 for the reference drone k.
-    share_t: (S, 3) neighbour i's estimate of t_i_j [m; neighbour i's body frame].
-    share_var: (S,) isotropic variance of share_t [m^2].
+    factors: the measurement factor blocks (:class:`estimator.pgo.block.FactorBlock`, e.g.
+        the kinds of :mod:`estimator.pgo.factors`), in the order of their residual rows.
     prior_sqrt_info: (P, 6, 6) optional full prior: residual W_j [phi_j, t_j - t_prior_j]
         with W_j^T W_j = inv(cov_j) over [phi (rad), t (m)]; replaces the isotropic
         variances (its cross-covariance couples rotation and position).
@@ -54,76 +43,39 @@ class PoseGraph:
         :func:`estimator.propagation.propagate_joint_covariance`): the prior residual is
         W d with d the stacked [phi_j, t_j - t_prior_j] and W^T W its inverse. Replaces
         prior_sqrt_info's blocks.
-    pair_src: (Q,) variable index of a neighbour that measured a UWB range; pair_dst: (Q,)
-        the ranged drone's variable index or -1 for the reference; pair_m: (Q,) range [m];
-        pair_var: (Q,) its variance [m^2]. Optional (None = none).
+
+    The residual rows: the priors (6P), each block's (N dim), the ego variable's (6).
     """
 
     prior_R: np.ndarray
     prior_t: np.ndarray
     prior_var_t: np.ndarray
     prior_var_r: np.ndarray
-    obs_idx: np.ndarray
-    obs_t: np.ndarray
-    obs_var: np.ndarray
-    range_idx: np.ndarray
-    range_m: np.ndarray
-    range_var: np.ndarray
-    share_src: np.ndarray
-    share_dst: np.ndarray
-    share_t: np.ndarray
-    share_var: np.ndarray
+    factors: tuple[FactorBlock, ...] = ()
     prior_sqrt_info: np.ndarray | None = None
     ego_sigma: np.ndarray | None = None
     prior_cov_joint: np.ndarray | None = None
-    pair_src: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    pair_dst: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    pair_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    pair_var: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         p = np.asarray(self.prior_t).reshape(-1, 3).shape[0]
-        m, k, s = (_i(a).size for a in (self.obs_idx, self.range_idx, self.share_src))
         fields = {
-            "prior_R": _f(self.prior_R, (p, 3, 3)),
-            "prior_t": _f(self.prior_t, (p, 3)),
-            "prior_var_t": _f(self.prior_var_t, (p,)),
-            "prior_var_r": _f(self.prior_var_r, (p,)),
-            "obs_idx": _i(self.obs_idx),
-            "obs_t": _f(self.obs_t, (m, 3)),
-            "obs_var": _f(self.obs_var, (m,)),
-            "range_idx": _i(self.range_idx),
-            "range_m": _f(self.range_m, (k,)),
-            "range_var": _f(self.range_var, (k,)),
-            "share_src": _i(self.share_src),
-            "share_dst": _f(self.share_dst, (s,)).astype(np.int64),
-            "share_t": _f(self.share_t, (s, 3)),
-            "share_var": _f(self.share_var, (s,)),
+            "prior_R": as_float(self.prior_R, (p, 3, 3)),
+            "prior_t": as_float(self.prior_t, (p, 3)),
+            "prior_var_t": as_float(self.prior_var_t, (p,)),
+            "prior_var_r": as_float(self.prior_var_r, (p,)),
+            "factors": tuple(self.factors),
             "prior_sqrt_info": None
             if self.prior_sqrt_info is None
-            else _f(self.prior_sqrt_info, (p, 6, 6)),
-            "ego_sigma": None if self.ego_sigma is None else _f(self.ego_sigma, (6,)),
+            else as_float(self.prior_sqrt_info, (p, 6, 6)),
+            "ego_sigma": None if self.ego_sigma is None else as_float(self.ego_sigma, (6,)),
             "prior_cov_joint": None
             if self.prior_cov_joint is None
-            else _f(self.prior_cov_joint, (6 * p, 6 * p)),
+            else as_float(self.prior_cov_joint, (6 * p, 6 * p)),
         }
-        q = _i(self.pair_src).size
-        fields["pair_src"] = _i(self.pair_src)
-        fields["pair_dst"] = _i(self.pair_dst)
-        fields["pair_m"] = _f(self.pair_m, (q,))
-        fields["pair_var"] = _f(self.pair_var, (q,))
         for name, value in fields.items():
             object.__setattr__(self, name, value)
-        idx = np.concatenate([self.obs_idx, self.range_idx, self.share_src])
-        if idx.size and (idx.min() < 0 or idx.max() >= p):
-            raise ValueError(f"factor variable index out of range [0, {p})")
-        if s and (self.share_dst.min() < -1 or self.share_dst.max() >= p):
-            raise ValueError(f"share_dst out of range [-1, {p})")
-        if np.any(self.share_src == self.share_dst):
-            raise ValueError("share_src and share_dst must differ")
-        pidx = np.concatenate([self.pair_src, self.pair_dst[self.pair_dst >= 0]])
-        if pidx.size and (pidx.min() < 0 or pidx.max() >= p or self.pair_dst.size != q):
-            raise ValueError(f"pair range variable index out of range [0, {p})")
+        for block in self.factors:
+            _check_variables(block, p)
         no_prior = self.prior_sqrt_info is None and self.prior_cov_joint is None
         if self.ego_sigma is not None and no_prior:
             raise ValueError("ego_sigma needs prior_sqrt_info or prior_cov_joint")
@@ -132,18 +84,36 @@ class PoseGraph:
     def n_vars(self) -> int:
         return int(self.prior_t.shape[0])
 
-    @classmethod
-    def from_priors(
-        cls,
-        prior_R: np.ndarray,
-        prior_t: np.ndarray,
-        prior_var_t: np.ndarray,
-        prior_var_r: np.ndarray,
-    ) -> PoseGraph:
-        """Graph with priors only (arguments as the fields of the same name)."""
-        e = np.zeros(0, dtype=np.int64)
-        z, z3 = np.zeros(0), np.zeros((0, 3))
-        return cls(prior_R, prior_t, prior_var_t, prior_var_r, e, z3, z, e, z, z, e, e, z3, z)
+    @property
+    def n_x(self) -> int:
+        """Unknowns: the P 6-blocks [phi, t], then the ego variable's 6 if there is one."""
+        return 6 * self.n_vars + (6 if self.ego_sigma is not None else 0)
+
+    def robust_rows(self) -> np.ndarray:
+        """(n_res,) bool, the residual rows the Huber loss may apply to: those of the
+        robust kinds' blocks, never the priors' or the ego variable's."""
+        rows = [np.zeros(6 * self.n_vars, dtype=bool)]
+        rows += [np.full(b.size * b.dim, b.robust) for b in self.factors]
+        rows.append(np.zeros(self.n_x - 6 * self.n_vars, dtype=bool))
+        return np.concatenate(rows)
+
+    def with_factors(self, *blocks: FactorBlock) -> PoseGraph:
+        """This graph with ``blocks`` appended to its factors."""
+        return dataclasses.replace(self, factors=self.factors + blocks)
+
+
+def _check_variables(block: FactorBlock, p: int) -> None:
+    """Every slot's indices in [0, p), or [-1, p) where the slot allows the reference
+    drone, one per factor; a factor's variables differ."""
+    name, var = type(block).__name__, block.variables
+    for slot, (idx, ref) in enumerate(zip(var, block.reference, strict=True)):
+        lo = -1 if ref else 0
+        if idx.size != block.size or (idx.size and (idx.min() < lo or idx.max() >= p)):
+            raise ValueError(f"{name} variable {slot} index out of range [{lo}, {p})")
+    for a in range(len(var)):
+        for b in range(a + 1, len(var)):
+            if np.any(var[a] == var[b]):
+                raise ValueError(f"{name}: a factor's variables {a} and {b} must differ")
 
 
 @dataclass(frozen=True)
@@ -151,7 +121,7 @@ class PgoConfig:
     """huber_delta: Huber threshold [sigmas] on non-prior residuals; inf/<=0 disables it.
 
     huber_curvature: the fraction of Huber's second derivative in scipy's step model, in
-    [0, 1) (0: IRLS steps; see :func:`estimator.pgo.solver.masked_huber`). 0.9 measured
+    [0, 1) (0: IRLS steps; see :func:`estimator.pgo.robust.masked_huber`). 0.9 measured
     (docs/performance.md): fewer evaluations and a solution closer to the converged one
     than 0 on 4-32 drone graphs, e.g. at 32 drones 5.9 evaluations instead of 8.9, within
     0.32 instead of 1.37 posterior sigmas.
@@ -179,6 +149,21 @@ class PgoConfig:
     def robust(self) -> bool:
         """Whether the Huber loss is on (a finite, positive ``huber_delta``)."""
         return bool(np.isfinite(self.huber_delta) and self.huber_delta > 0)
+
+    def least_squares_options(
+        self, loss: Callable[[np.ndarray], np.ndarray] | None
+    ) -> dict[str, Any]:
+        """The keyword arguments both solver paths give scipy's least_squares: the method,
+        the loss (a callable, or None for "linear"), the evaluation budget and tolerances."""
+        tol = self.tol
+        return {
+            "method": self.method,
+            "loss": loss or "linear",
+            "max_nfev": self.max_nfev,
+            "ftol": tol,
+            "xtol": tol,
+            "gtol": tol,
+        }
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.huber_curvature < 1.0:

@@ -1,15 +1,17 @@
 """The pose-graph optimization in torch: differentiable, for training the learned matcher.
 
 The factors are those of :mod:`estimator.pgo.factors` (same parametrization, same
-whitening, same residual order as :mod:`estimator.pgo.solver`) written with torch ops, so
-gradients flow from the optimized poses back into the matcher's positions and variances.
+whitening, same residual order as :mod:`estimator.pgo.solver`) written with torch ops
+(:mod:`estimator.pgo.torch_factors`, each kind's ``torch_residual``), so gradients flow
+from the optimized poses back into the matcher's positions and variances.
 
 Two solvers:
 
-- :func:`solve_graph`: any :class:`~estimator.pgo.solver.PoseGraph` (priors, detections,
-  ranges, shares, pair ranges, ego variable), Levenberg-Marquardt on the Huber cost with
-  the Jacobian from autograd. It reaches the scipy solution (tested to 1e-4); used to
-  check the torch factors against the scipy PGO.
+- :func:`solve_graph`: a :class:`~estimator.pgo.graph.PoseGraph` with isotropic or full
+  per-variable priors (not the joint ``prior_cov_joint``), the ego variable and any factor
+  blocks, Levenberg-Marquardt on the Huber cost with the Jacobian from autograd. It
+  reaches the scipy solution (tested to 1e-4); used to check the torch factors against
+  the scipy PGO.
 - :func:`solve_positions`: the batched observer-only graph of a training frame (each
   neighbour's position with its prior, its matched detection and its UWB range; the
   neighbours decouple), a few unrolled Gauss-Newton steps with analytic 3 x 3 blocks.
@@ -23,134 +25,66 @@ import numpy as np
 import torch
 
 from estimator.pgo.graph import PoseGraph
-
-
-def skew(v: torch.Tensor) -> torch.Tensor:
-    """(..., 3) -> (..., 3, 3) cross-product matrices."""
-    z = torch.zeros_like(v[..., 0])
-    x, y, w = v[..., 0], v[..., 1], v[..., 2]
-    return torch.stack(
-        [torch.stack([z, -w, y], -1), torch.stack([w, z, -x], -1), torch.stack([-y, x, z], -1)],
-        -2,
-    )
-
-
-def so3_exp(phi: torch.Tensor) -> torch.Tensor:
-    """(..., 3) rotation vectors [rad] -> (..., 3, 3) rotations (Rodrigues, smooth at 0)."""
-    theta2 = (phi * phi).sum(-1)[..., None, None]
-    small = theta2 < 1e-10
-    theta2s = torch.where(small, torch.ones_like(theta2), theta2)
-    theta = torch.sqrt(theta2s)
-    a = torch.where(small, 1.0 - theta2 / 6.0, torch.sin(theta) / theta)
-    b = torch.where(small, 0.5 - theta2 / 24.0, (1.0 - torch.cos(theta)) / theta2s)
-    K = skew(phi)
-    eye = torch.eye(3, dtype=phi.dtype).expand(K.shape)
-    return eye + a * K + b * (K @ K)
-
-
-def detection_factor(
-    t: torch.Tensor, z: torch.Tensor, sigma: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """r = (t_j - z) / sigma: (..., 3) residual and (..., 3, 3) dr/dt_j (as factors.py)."""
-    inv_s = 1.0 / sigma
-    eye = torch.eye(3, dtype=t.dtype).expand(*t.shape[:-1], 3, 3)
-    return (t - z) * inv_s[..., None], eye * inv_s[..., None, None]
-
-
-def range_factor(
-    t: torch.Tensor, d: torch.Tensor, sigma: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """r = (||t_j|| - d) / sigma: (...,) residual and (..., 3) dr/dt_j (as factors.py)."""
-    norm = torch.clamp(torch.linalg.vector_norm(t, dim=-1), min=1e-9)
-    inv_s = 1.0 / sigma
-    return (norm - d) * inv_s, t / norm[..., None] * inv_s[..., None]
-
-
-def share_residual(
-    R0_i: torch.Tensor,
-    phi_i: torch.Tensor,
-    t_i: torch.Tensor,
-    t_j: torch.Tensor,
-    z: torch.Tensor,
-    sigma: torch.Tensor,
-) -> torch.Tensor:
-    """r = (z - R_i^T (t_j - t_i)) / sigma with R_i = R0_i Exp(phi_i) (as factors.py)."""
-    R_i = R0_i @ so3_exp(phi_i)
-    u = (R_i.transpose(-1, -2) @ (t_j - t_i)[..., None])[..., 0]
-    return (z - u) / sigma[..., None]
-
-
-def pair_range_residual(
-    t_a: torch.Tensor, t_b: torch.Tensor, d: torch.Tensor, sigma: torch.Tensor
-) -> torch.Tensor:
-    """r = (||t_b - t_a|| - d) / sigma (as factors.py)."""
-    return (torch.linalg.vector_norm(t_b - t_a, dim=-1) - d) / sigma
+from estimator.pgo.torch_factors import (
+    TorchVariables,
+    detection_factor,
+    range_factor,
+    skew,
+)
 
 
 @dataclass
 class TorchGraph:
-    """A :class:`PoseGraph` as float64 tensors (index arrays as long tensors)."""
+    """A :class:`PoseGraph` as float64 tensors.
+
+    robust: (n_res,) bool, the rows the Huber loss applies to (the robust kinds' rows).
+    """
 
     g: PoseGraph
     prior_R: torch.Tensor
     prior_t: torch.Tensor
     W: torch.Tensor | None
-    n_res_robust: tuple[int, int]
+    robust: torch.Tensor
 
     @classmethod
     def from_graph(cls, g: PoseGraph) -> TorchGraph:
-        p, m, k, s, q = (
-            g.n_vars, g.obs_idx.size, g.range_idx.size, g.share_src.size, g.pair_src.size,
-        )  # fmt: skip
+        if g.prior_cov_joint is not None:
+            raise ValueError("the torch PGO takes per-variable priors, not prior_cov_joint")
         W = None if g.prior_sqrt_info is None else torch.as_tensor(g.prior_sqrt_info)
-        return cls(
-            g,
-            torch.as_tensor(g.prior_R),
-            torch.as_tensor(g.prior_t),
-            W,
-            (6 * p, 6 * p + 3 * m + k + 3 * s + q),
-        )
+        robust = torch.as_tensor(g.robust_rows())
+        return cls(g, torch.as_tensor(g.prior_R), torch.as_tensor(g.prior_t), W, robust)
+
+
+def _prior_residual(
+    tg: TorchGraph, phi: torch.Tensor, t: torch.Tensor, e: torch.Tensor
+) -> torch.Tensor:
+    """(P, 6) whitened prior residuals at phi (P, 3) [rad], t (P, 3) [m; k's body frame];
+    e: the ego variable (6,) [rad x 3, m x 3] (empty without one)."""
+    g = tg.g
+    if tg.W is None:
+        s_r = torch.as_tensor(np.sqrt(g.prior_var_r), dtype=t.dtype)
+        s_t = torch.as_tensor(np.sqrt(g.prior_var_t), dtype=t.dtype)
+        return torch.cat([phi / s_r[:, None], (t - tg.prior_t) / s_t[:, None]], 1)
+    d = torch.cat([phi, t - tg.prior_t], 1)
+    if g.ego_sigma is not None:
+        eps_rot = -(tg.prior_R.transpose(1, 2) @ e[:3])
+        eps_t = skew(tg.prior_t) @ e[:3] - e[3:]
+        d = d - torch.cat([eps_rot, eps_t], 1)
+    return (tg.W @ d[:, :, None])[:, :, 0]
 
 
 def graph_residual(tg: TorchGraph, x: torch.Tensor) -> torch.Tensor:
-    """All whitened residuals of the graph at x, in the order of ``solve._Problem``."""
+    """All whitened residuals of the graph at x (n_x,), in the order of the scipy
+    solver's (:class:`estimator.pgo.problem.Problem`): priors, each factor block, ego."""
     g = tg.g
     p = g.n_vars
     xb = x[: 6 * p].reshape(p, 6)
-    phi, t = xb[:, :3], xb[:, 3:]
-
-    def f(a: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(a, dtype=x.dtype)
-
-    if tg.W is not None:
-        d = torch.cat([phi, t - tg.prior_t], 1)
-        if g.ego_sigma is not None:
-            e = x[6 * p :]
-            eps_rot = -(tg.prior_R.transpose(1, 2) @ e[:3])
-            eps_t = skew(tg.prior_t) @ e[:3] - e[3:]
-            d = d - torch.cat([eps_rot, eps_t], 1)
-        prior = (tg.W @ d[:, :, None])[:, :, 0]
-    else:
-        s_r, s_t = f(np.sqrt(g.prior_var_r)), f(np.sqrt(g.prior_var_t))
-        prior = torch.cat([phi / s_r[:, None], (t - tg.prior_t) / s_t[:, None]], 1)
-    obs, _ = detection_factor(t[g.obs_idx], f(g.obs_t), f(np.sqrt(g.obs_var)))
-    rng, _ = range_factor(t[g.range_idx], f(g.range_m), f(np.sqrt(g.range_var)))
-    has_dst = torch.as_tensor(g.share_dst >= 0)
-    t_dst = torch.where(
-        has_dst[:, None], t[torch.as_tensor(np.maximum(g.share_dst, 0))], torch.zeros(1, 3)
-    )
-    src = g.share_src
-    sh = share_residual(
-        tg.prior_R[src], phi[src], t[src], t_dst, f(g.share_t), f(np.sqrt(g.share_var))
-    )
-    has_b = torch.as_tensor(g.pair_dst >= 0)
-    t_b = torch.where(
-        has_b[:, None], t[torch.as_tensor(np.maximum(g.pair_dst, 0))], torch.zeros(1, 3)
-    )
-    pr = pair_range_residual(t[g.pair_src], t_b, f(g.pair_m), f(np.sqrt(g.pair_var)))
-    parts = [prior.reshape(-1), obs.reshape(-1), rng, sh.reshape(-1), pr]
+    phi, t, e = xb[:, :3], xb[:, 3:], x[6 * p :]
+    v = TorchVariables(tg.prior_R, phi, t)
+    parts = [_prior_residual(tg, phi, t, e).reshape(-1)]
+    parts += [b.torch_residual(v).reshape(-1) for b in g.factors]
     if g.ego_sigma is not None:
-        parts.append(x[6 * p :] / f(g.ego_sigma))
+        parts.append(e / torch.as_tensor(g.ego_sigma, dtype=x.dtype))
     return torch.cat(parts)
 
 
@@ -180,11 +114,8 @@ def solve_graph(g: PoseGraph, huber_delta: float = 2.0, iters: int = 100) -> tor
     if g.ego_sigma is not None:
         x = torch.cat([x, torch.zeros(6, dtype=torch.float64)])
     r = graph_residual(tg, x)
-    rows = torch.arange(r.numel())
-    lo, hi = tg.n_res_robust
-    robust = (
-        (rows >= lo) & (rows < hi) if np.isfinite(huber_delta) and huber_delta > 0 else rows < 0
-    )
+    on = np.isfinite(huber_delta) and huber_delta > 0
+    robust = tg.robust if on else torch.zeros_like(tg.robust)
     cost = huber_cost(r, robust, huber_delta)
     lam = 1e-3
     for _ in range(iters):

@@ -6,6 +6,7 @@ import numpy as np
 
 from estimator.geometry import make_pose, so3_exp
 from estimator.kalman import kalman_update
+from estimator.pgo import DetectionFactors, RangeFactors
 
 
 def _poses(t: np.ndarray) -> np.ndarray:
@@ -13,22 +14,23 @@ def _poses(t: np.ndarray) -> np.ndarray:
 
 
 NONE = np.zeros(0, dtype=np.int64)
+NO_DETECTIONS = DetectionFactors(NONE, np.zeros((0, 3)), np.zeros(0))
+NO_RANGES = RangeFactors(NONE, np.zeros(0), np.zeros(0))
 
 
 def _detections(
     T: np.ndarray, P: np.ndarray, idx: list[int], z: np.ndarray, var: list[float], **kw: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """kalman_update with position measurements only (``kw``: huber_delta)."""
-    return kalman_update(T, P, np.array(idx), z, np.array(var), NONE, np.zeros(0), 0.01, **kw)
+    return kalman_update(T, P, DetectionFactors(np.array(idx), z, np.array(var)), NO_RANGES, **kw)
 
 
 def _ranges(
     T: np.ndarray, P: np.ndarray, idx: list[int], r: list[float], var: float, **kw: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """kalman_update with UWB ranges only (``kw``: huber_delta)."""
-    return kalman_update(
-        T, P, NONE, np.zeros((0, 3)), np.zeros(0), np.array(idx), np.array(r), var, **kw
-    )
+    ranges = RangeFactors(np.array(idx), np.array(r), np.full(len(idx), var))
+    return kalman_update(T, P, NO_DETECTIONS, ranges, **kw)
 
 
 def test_no_measurement_changes_nothing() -> None:

@@ -8,7 +8,15 @@ import pytest
 import estimator.local as local
 from estimator.local import EstimatorConfig, FrameInput, LocalEstimator, Share
 from estimator.matching.simple import SimpleMatcher
-from estimator.pgo import PoseGraph, SolveResult
+from estimator.pgo import (
+    DetectionFactors,
+    PairRangeFactors,
+    PoseGraph,
+    RangeFactors,
+    ShareFactors,
+    SolveResult,
+)
+from tests.helpers import factors_of
 
 
 def _graph_of_one_frame(monkeypatch: pytest.MonkeyPatch, config: EstimatorConfig) -> PoseGraph:
@@ -47,16 +55,18 @@ def _graph_of_one_frame(monkeypatch: pytest.MonkeyPatch, config: EstimatorConfig
 
 def test_pair_ranges_are_off_by_default(monkeypatch: pytest.MonkeyPatch) -> None:
     g = _graph_of_one_frame(monkeypatch, EstimatorConfig(n_drones=3, self_id=0))
-    assert g.pair_src.size == 0
-    assert g.range_idx.size == 2 and g.share_src.size == 2  # own ranges and shares stay
+    assert [type(b) for b in g.factors] == [DetectionFactors, RangeFactors, ShareFactors]
+    assert [b.size for b in g.factors[1:]] == [2, 2]  # own ranges and shares stay
 
 
 def test_pair_ranges_when_enabled(monkeypatch: pytest.MonkeyPatch) -> None:
     cfg = EstimatorConfig(n_drones=3, self_id=0, use_pair_ranges=True)
     g = _graph_of_one_frame(monkeypatch, cfg)
+    assert isinstance(g.factors[-1], PairRangeFactors)  # the last rows, before ego's
+    (pairs,) = factors_of(g, PairRangeFactors)
     # drone 1's ranges to us (-1) and to drone 2 (variable 1), drone 1 being variable 0
-    assert sorted(zip(g.pair_src.tolist(), g.pair_dst.tolist(), strict=True)) == [(0, -1), (0, 1)]
-    np.testing.assert_allclose(np.sort(g.pair_m), [3.0, 5.0])
+    assert sorted(zip(pairs.src.tolist(), pairs.dst.tolist(), strict=True)) == [(0, -1), (0, 1)]
+    np.testing.assert_allclose(np.sort(pairs.d), [3.0, 5.0])
 
 
 def _two_neighbours(joint: bool) -> LocalEstimator:
@@ -155,12 +165,8 @@ def test_a_frame_without_its_pgo_is_a_kalman_update_of_its_front_end(joint: bool
     want_T, want_cov = local.kalman_update(
         fe.T_prior,
         prior,
-        m,
-        fe.match.position[m],
-        np.maximum(fe.match.variance[m], 1e-4),
-        r,
-        fe.ranges_m[r],
-        0.15**2,
+        DetectionFactors(m, fe.match.position[m], np.maximum(fe.match.variance[m], 1e-4)),
+        RangeFactors(r, fe.ranges_m[r], np.full(r.size, 0.15**2)),
     )
     np.testing.assert_allclose(T_k, want_T, atol=1e-12)
     np.testing.assert_allclose(cov_k, local.diagonal_blocks(want_cov), rtol=1e-9, atol=1e-12)

@@ -8,16 +8,33 @@ import numpy as np
 import pytest
 
 from estimator.geometry import so3_exp, so3_log
-from estimator.pgo import PgoConfig, PoseGraph, solve
-from estimator.pgo.solver import _Problem, _whitening, masked_huber
-from tests.helpers import assert_jacobian_close, numeric_jacobian, random_rotations, truth_graph
+from estimator.pgo import (
+    DetectionFactors,
+    FactorBlock,
+    PairRangeFactors,
+    PgoConfig,
+    PoseGraph,
+    RangeFactors,
+    ShareFactors,
+    solve,
+)
+from estimator.pgo.linalg import whitening
+from estimator.pgo.problem import Problem
+from estimator.pgo.robust import masked_huber
+from tests.helpers import (
+    assert_jacobian_close,
+    factors_of,
+    numeric_jacobian,
+    random_rotations,
+    truth_graph,
+)
 
 LINEAR = PgoConfig(huber_delta=float("inf"), max_nfev=100)
 
 
 def _priors_only(p: int, var_t: float = 1.0, var_r: float = 0.1, seed: int = 0) -> PoseGraph:
     rng = np.random.default_rng(seed)
-    return PoseGraph.from_priors(
+    return PoseGraph(
         random_rotations(rng, p),
         rng.normal(scale=3.0, size=(p, 3)),
         np.full(p, var_t),
@@ -26,29 +43,19 @@ def _priors_only(p: int, var_t: float = 1.0, var_r: float = 0.1, seed: int = 0) 
 
 
 def _with_detections(g: PoseGraph, idx: list[int], t: np.ndarray, var: float) -> PoseGraph:
-    return dataclasses.replace(
-        g,
-        obs_idx=np.array(idx),
-        obs_t=np.asarray(t, float).reshape(-1, 3),
-        obs_var=np.full(len(idx), var),
-    )
+    return g.with_factors(DetectionFactors(np.array(idx), t, np.full(len(idx), var)))
 
 
 def test_assembled_jacobian_matches_finite_differences() -> None:
     rng = np.random.default_rng(0)
     g, _, _ = truth_graph(rng, 4, prior_rot_noise=0.3, prior_pos_noise=0.5, meas_noise=0.2)
-    # extra detections and ranges on the same variable, and a duplicate share
-    g = dataclasses.replace(
-        g,
-        obs_idx=np.concatenate([g.obs_idx, [2, 2]]),
-        obs_t=np.concatenate([g.obs_t, rng.normal(size=(2, 3))]),
-        obs_var=np.concatenate([g.obs_var, [0.5, 2.0]]),
-        range_idx=np.concatenate([g.range_idx, [1]]),
-        range_m=np.concatenate([g.range_m, [3.0]]),
-        range_var=np.concatenate([g.range_var, [0.3]]),
+    # extra detections and ranges on the same variable, in second blocks of their kinds
+    g = g.with_factors(
+        DetectionFactors(np.array([2, 2]), rng.normal(size=(2, 3)), np.array([0.5, 2.0])),
+        RangeFactors(np.array([1]), np.array([3.0]), np.array([0.3])),
     )
-    assert np.any(g.share_dst == -1)
-    prob = _Problem(g)
+    assert np.any(factors_of(g, ShareFactors)[0].dst == -1)
+    prob = Problem(g)
     x = np.concatenate(
         [rng.normal(scale=0.5, size=(4, 3)), g.prior_t + rng.normal(size=(4, 3))], axis=1
     ).ravel()
@@ -92,7 +99,7 @@ def test_noisy_graph_beats_the_priors() -> None:
 
 def test_huber_reduces_an_outlier_effect() -> None:
     truth = np.array([[3.0, 1.0, 0.5]])
-    g = PoseGraph.from_priors(np.eye(3)[None], truth + 0.3, np.array([100.0]), np.array([0.1]))
+    g = PoseGraph(np.eye(3)[None], truth + 0.3, np.array([100.0]), np.array([0.1]))
     z = np.concatenate([np.repeat(truth, 5, axis=0), truth + [[5.0, -3.0, 2.0]]])
     g = _with_detections(g, [0] * 6, z, var=0.01)
     err_linear = np.linalg.norm(solve(g, LINEAR).t[0] - truth[0])
@@ -103,7 +110,7 @@ def test_huber_reduces_an_outlier_effect() -> None:
 
 def test_huber_is_not_applied_to_priors() -> None:
     g, _, _ = truth_graph(np.random.default_rng(4), 3)
-    prob = _Problem(g)
+    prob = Problem(g)
     assert not prob.robust_mask[: 6 * g.n_vars].any()
     assert prob.robust_mask[6 * g.n_vars :].all()
 
@@ -120,7 +127,7 @@ def test_huber_converges_from_a_far_prior_within_the_default_budget() -> None:
 
 def _two_symmetric_detections(offset_sigma: float) -> PoseGraph:
     """One neighbour, weak prior at the origin, detections at +-offset along x (var 1)."""
-    g = PoseGraph.from_priors(np.eye(3)[None], np.zeros((1, 3)), np.array([100.0]), np.array([0.1]))
+    g = PoseGraph(np.eye(3)[None], np.zeros((1, 3)), np.array([100.0]), np.array([0.1]))
     z = np.array([[offset_sigma, 0.0, 0.0], [-offset_sigma, 0.0, 0.0]])
     return _with_detections(g, [0, 0], z, var=1.0)
 
@@ -143,7 +150,7 @@ def test_posterior_variance_is_continuous_across_the_huber_threshold() -> None:
 
 
 def test_empty_graph() -> None:
-    g = PoseGraph.from_priors(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    g = PoseGraph(np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
     assert g.n_vars == 0
     res = solve(g)
     assert res.R.shape == (0, 3, 3) and res.t.shape == (0, 3)
@@ -180,26 +187,19 @@ def test_variance_decreases_when_a_detection_is_added() -> None:
 def test_range_constrains_only_the_radial_direction() -> None:
     g = _priors_only(1, var_t=1.0)
     d = float(np.linalg.norm(g.prior_t[0]))
-    g = dataclasses.replace(
-        g, range_idx=np.array([0]), range_m=np.array([d]), range_var=np.array([1.0])
-    )
+    g = g.with_factors(RangeFactors(np.array([0]), np.array([d]), np.array([1.0])))
     res = solve(g)
     # information adds 1 along the radial axis only: mean of (0.5, 1, 1)
     assert res.var_t[0] == pytest.approx((0.5 + 1.0 + 1.0) / 3.0)
 
 
 def test_share_to_reference_drone_moves_the_source() -> None:
-    """A share of t_i_k (share_dst = -1) pins neighbour i's position through R_i."""
+    """A share of t_i_k (dst = -1) pins neighbour i's position through R_i."""
     R_i = so3_exp(np.array([0.0, 0.0, 0.5]))
     t_true = np.array([2.0, -1.0, 0.5])
-    g = PoseGraph.from_priors(R_i[None], (t_true + 1.0)[None], np.array([100.0]), np.array([1e-8]))
-    g = dataclasses.replace(
-        g,
-        share_src=np.array([0]),
-        share_dst=np.array([-1]),
-        share_t=(R_i.T @ (0.0 - t_true))[None],
-        share_var=np.array([1e-4]),
-    )
+    g = PoseGraph(R_i[None], (t_true + 1.0)[None], np.array([100.0]), np.array([1e-8]))
+    z = (R_i.T @ (0.0 - t_true))[None]
+    g = g.with_factors(ShareFactors(np.array([0]), np.array([-1]), z, np.array([1e-4])))
     res = solve(g, LINEAR)
     np.testing.assert_allclose(res.t[0], t_true, atol=1e-4)
 
@@ -250,57 +250,55 @@ def test_huber_curvature_changes_the_path_not_the_minimum_or_the_covariance(
         PgoConfig(huber_curvature=-0.1)
 
 
-def _graph_kwargs(p: int = 3) -> dict[str, np.ndarray]:
-    g = _priors_only(p)
-    kw = {f.name: getattr(g, f.name) for f in dataclasses.fields(g)}
-    kw.update(
-        obs_idx=np.array([0]),
-        obs_t=np.zeros((1, 3)),
-        obs_var=np.ones(1),
-        range_idx=np.array([1]),
-        range_m=np.ones(1),
-        range_var=np.ones(1),
-        share_src=np.array([0, 1]),
-        share_dst=np.array([1, -1]),
-        share_t=np.zeros((2, 3)),
-        share_var=np.ones(2),
+def _small_graph(p: int = 3) -> PoseGraph:
+    """Priors with one detection, one range and two shares (one of the reference)."""
+    return _priors_only(p).with_factors(
+        DetectionFactors(np.array([0]), np.zeros((1, 3)), np.ones(1)),
+        RangeFactors(np.array([1]), np.ones(1), np.ones(1)),
+        ShareFactors(np.array([0, 1]), np.array([1, -1]), np.zeros((2, 3)), np.ones(2)),
     )
-    return kw
 
 
-def test_valid_graph_kwargs_build() -> None:
-    g = PoseGraph(**_graph_kwargs())
-    assert g.n_vars == 3 and g.share_dst.dtype == np.int64
+def test_valid_graph_builds() -> None:
+    g = _small_graph()
+    assert g.n_vars == 3 and factors_of(g, ShareFactors)[0].dst.dtype == np.int64
+    assert [b.size for b in g.factors] == [1, 1, 2]
+
+
+def _ones(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros((n, 3)), np.ones(n)
 
 
 @pytest.mark.parametrize(
-    ("field", "value", "match"),
+    ("block", "match"),
     [
-        ("obs_idx", np.array([3]), "out of range"),
-        ("obs_idx", np.array([-1]), "out of range"),
-        ("range_idx", np.array([7]), "out of range"),
-        ("share_src", np.array([0, 3]), "out of range"),
-        ("share_dst", np.array([1, -2]), "share_dst out of range"),
-        ("share_dst", np.array([3, -1]), "share_dst out of range"),
-        ("share_dst", np.array([0, -1]), "must differ"),
+        (DetectionFactors(np.array([3]), *_ones(1)), r"Detection\w+ variable 0 .* \[0, 3\)"),
+        (DetectionFactors(np.array([-1]), *_ones(1)), "out of range"),
+        (RangeFactors(np.array([7]), np.ones(1), np.ones(1)), "out of range"),
+        (ShareFactors(np.array([0, 3]), np.array([1, -1]), *_ones(2)), "variable 0 index out"),
+        (ShareFactors(np.array([0, 1]), np.array([1, -2]), *_ones(2)), r"1 .* \[-1, 3\)"),
+        (ShareFactors(np.array([0, 1]), np.array([3, -1]), *_ones(2)), "variable 1 index out"),
+        (ShareFactors(np.array([0, 1]), np.array([0, -1]), *_ones(2)), "must differ"),
+        (PairRangeFactors(np.array([0]), np.array([-2]), np.ones(1), np.ones(1)), "variable 1"),
+        (PairRangeFactors(np.array([1]), np.array([1]), np.ones(1), np.ones(1)), "must differ"),
     ],
 )
-def test_bad_indices_are_rejected(field: str, value: np.ndarray, match: str) -> None:
-    kw = _graph_kwargs()
-    kw[field] = value
+def test_bad_indices_are_rejected(block: FactorBlock, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        PoseGraph(**kw)
+        _priors_only(3).with_factors(block)
 
 
 def test_mismatched_sizes_are_rejected() -> None:
-    kw = _graph_kwargs()
-    kw["obs_var"] = np.ones(2)
     with pytest.raises(ValueError):
-        PoseGraph(**kw)
+        DetectionFactors(np.array([0]), np.zeros((1, 3)), np.ones(2))
+    with pytest.raises(ValueError):
+        ShareFactors(np.array([0, 1]), np.array([1]), *_ones(2))
+    with pytest.raises(ValueError):
+        PairRangeFactors(np.array([0, 1]), np.array([1, 0]), np.ones(2), np.ones(3))
 
 
 def test_robust_loss_needs_a_robust_method() -> None:
-    g = PoseGraph(**_graph_kwargs())
+    g = _small_graph()
     with pytest.raises(ValueError, match="trf or dogbox"):
         solve(g, PgoConfig(method="lm"))
     assert solve(g, PgoConfig(method="lm", huber_delta=float("inf"))).t.shape == (3, 3)
@@ -323,11 +321,7 @@ def _rich_graph(seed: int = 5, p: int = 5) -> PoseGraph:
         g,
         prior_sqrt_info=np.linalg.cholesky(np.linalg.inv(cov)).transpose(0, 2, 1),
         ego_sigma=np.array([0.02] * 3 + [0.1] * 3),
-        pair_src=src,
-        pair_dst=dst,
-        pair_m=d,
-        pair_var=np.full(src.size, 0.05**2),
-    )
+    ).with_factors(PairRangeFactors(src, dst, d, np.full(src.size, 0.05**2)))
 
 
 @pytest.mark.parametrize("huber", [2.0, float("inf")], ids=["huber", "linear"])
@@ -351,12 +345,12 @@ def test_whitening_makes_the_information_the_identity() -> None:
     rng = np.random.default_rng(1)
     a = rng.normal(size=(40, 12))
     H = a.T @ a
-    M = _whitening(H)
+    M = whitening(H)
     np.testing.assert_allclose(M.T @ H @ M, np.eye(12), atol=1e-9)
     assert np.allclose(np.tril(M, -1), 0.0)  # upper triangular: x = x0 + M y is cheap
     singular = np.zeros((3, 3))
     singular[0, 0] = 1.0
-    Ms = _whitening(singular)  # a ridge, or the identity: never an exception
+    Ms = whitening(singular)  # a ridge, or the identity: never an exception
     assert np.all(np.isfinite(Ms)) and Ms.shape == (3, 3)
 
 
@@ -367,7 +361,7 @@ def test_unknown_solver_is_rejected() -> None:
 
 def test_whitened_varying_rows_equal_the_dense_jacobian_times_m() -> None:
     g = _rich_graph()
-    prob = _Problem(g)
+    prob = Problem(g)
     rng = np.random.default_rng(2)
     x = rng.normal(scale=0.3, size=prob.n_x)
     M = np.triu(rng.normal(size=(prob.n_x, prob.n_x)))

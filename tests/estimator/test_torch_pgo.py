@@ -6,7 +6,16 @@ import numpy as np
 import torch
 
 from estimator.geometry import so3_exp
-from estimator.pgo.solver import PgoConfig, PoseGraph, _Problem, solve
+from estimator.pgo import (
+    DetectionFactors,
+    PairRangeFactors,
+    PgoConfig,
+    PoseGraph,
+    RangeFactors,
+    ShareFactors,
+    solve,
+)
+from estimator.pgo.problem import Problem
 from estimator.pgo.torch_pgo import TorchGraph, graph_residual, solve_graph, solve_positions
 
 
@@ -32,13 +41,18 @@ def _graph(rng: np.random.Generator) -> PoseGraph:
     )
     pa, pb = np.array([1, 2]), np.array([3, -1])
     t_b = np.where(pb[:, None] >= 0, t_true[np.maximum(pb, 0)], 0.0)
+    d = np.linalg.norm(t_true[k], axis=1) + rng.normal(size=4) * 0.05
     return PoseGraph(
-        R, t, np.full(p, 0.1), np.full(p, 0.003), m, z_obs, np.full(3, 0.0025),
-        k, np.linalg.norm(t_true[k], axis=1) + rng.normal(size=4) * 0.05, np.full(4, 0.0025),
-        src, dst, z_sh, np.full(6, 0.0025),
+        R, t, np.full(p, 0.1), np.full(p, 0.003),
+        factors=(
+            DetectionFactors(m, z_obs, np.full(3, 0.0025)),
+            RangeFactors(k, d, np.full(4, 0.0025)),
+            ShareFactors(src, dst, z_sh, np.full(6, 0.0025)),
+            PairRangeFactors(
+                pa, pb, np.linalg.norm(t_b - t_true[pa], axis=1), np.full(2, 0.0025)
+            ),
+        ),
         prior_sqrt_info=W, ego_sigma=np.array([0.005] * 3 + [0.03] * 3),
-        pair_src=pa, pair_dst=pb,
-        pair_m=np.linalg.norm(t_b - t_true[pa], axis=1), pair_var=np.full(2, 0.0025),
     )  # fmt: skip
 
 
@@ -46,7 +60,7 @@ def test_torch_residuals_equal_the_scipy_residuals() -> None:
     g = _graph(np.random.default_rng(0))
     x = np.random.default_rng(1).normal(size=6 * g.n_vars + 6) * 0.1
     ours = graph_residual(TorchGraph.from_graph(g), torch.as_tensor(x)).numpy()
-    np.testing.assert_allclose(ours, _Problem(g).residual(x), atol=1e-12)
+    np.testing.assert_allclose(ours, Problem(g).residual(x), atol=1e-12)
 
 
 def test_torch_pgo_reaches_the_scipy_solution() -> None:
@@ -69,8 +83,10 @@ def test_batched_position_pgo_reaches_the_scipy_solution_and_has_gradients() -> 
     rng_ok = np.array([True, False, True, True, False])
     g = PoseGraph(
         np.tile(np.eye(3), (p, 1, 1)), tp, np.full(p, 0.25), np.full(p, 0.01),
-        np.flatnonzero(obs), z[obs], np.full(4, 0.04), np.flatnonzero(rng_ok), d[rng_ok],
-        np.full(3, 0.0025), np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3)), np.zeros(0),
+        factors=(
+            DetectionFactors(np.flatnonzero(obs), z[obs], np.full(4, 0.04)),
+            RangeFactors(np.flatnonzero(rng_ok), d[rng_ok], np.full(3, 0.0025)),
+        ),
     )  # fmt: skip
     ref = solve(g, PgoConfig(huber_delta=2.0, max_nfev=1000, tol=1e-15))
     zt = torch.as_tensor(z, dtype=torch.float64).requires_grad_(True)
