@@ -11,9 +11,11 @@ from estimator.geometry import so3_exp
 from estimator.pgo import (
     DetectionFactors,
     FactorBlock,
+    PairRangeFactors,
     PoseGraph,
     RangeFactors,
     ShareFactors,
+    Variables,
 )
 
 F = TypeVar("F", bound=FactorBlock)
@@ -43,6 +45,33 @@ def assert_jacobian_close(J: np.ndarray, J_num: np.ndarray, rtol: float = 1e-6) 
     scale = max(1.0, float(np.max(np.abs(J_num))))
     err = float(np.max(np.abs(J - J_num)))
     assert err <= rtol * scale, f"max |J - J_num| = {err:.3e} > {rtol:.1e} * {scale:.3e}"
+
+
+def assert_block_jacobians(
+    block: FactorBlock, prior_R: np.ndarray, phi: np.ndarray, t: np.ndarray
+) -> None:
+    """A factor block's Jacobian blocks, placed at their variables' halves, against the
+    numeric Jacobian of its residual w.r.t. every variable (zero where none is declared).
+
+    prior_R: (P, 3, 3); phi: (P, 3) [rad]; t: (P, 3) [m] (the variables to evaluate at).
+    """
+    p = t.shape[0]
+
+    def residual(flat: np.ndarray) -> np.ndarray:
+        xb = flat.reshape(p, 6)
+        return block.evaluate(Variables(prior_R, xb[:, :3], xb[:, 3:])).residual
+
+    ev = block.evaluate(Variables(prior_R, phi, t))
+    n, dim = block.size, block.dim
+    assert ev.residual.shape == (n, dim)
+    num = numeric_jacobian(residual, np.concatenate([phi, t], axis=1).ravel())
+    analytic = np.zeros((n, dim, p, 6))
+    for (slot, half), J in zip(block.layout, ev.jacobians, strict=True):
+        assert J.shape == (n, dim, 3)
+        idx = block.variables[slot]
+        keep = idx >= 0  # the reference drone does not move: no derivative
+        analytic[np.flatnonzero(keep), :, idx[keep], half : half + 3] += J[keep]
+    assert_jacobian_close(analytic.reshape(n * dim, 6 * p), num)
 
 
 def random_rotations(rng: np.random.Generator, n: int, max_angle: float = np.pi) -> np.ndarray:
@@ -110,3 +139,18 @@ def truth_graph(
 def factors_of(graph: PoseGraph, kind: type[F]) -> list[F]:
     """The graph's factor blocks of one kind, in order."""
     return [b for b in graph.factors if isinstance(b, kind)]
+
+
+def every_kind(rng: np.random.Generator, p: int) -> list[FactorBlock]:
+    """One block of each kind over p variables, with several factors on one variable and
+    shares and pair ranges of the reference drone (-1)."""
+    idx = np.array([0, 2, 2, p - 1])
+    src = np.array([0, 1, 2, 2, p - 1])
+    dst = np.array([1, -1, 0, -1, 1])
+    var = rng.uniform(0.01, 0.5, size=(4, 5))
+    return [
+        DetectionFactors(idx, rng.normal(scale=3.0, size=(4, 3)), var[0, :4]),
+        RangeFactors(idx, rng.uniform(1.0, 6.0, 4), var[1, :4]),
+        ShareFactors(src, dst, rng.normal(scale=3.0, size=(5, 3)), var[2]),
+        PairRangeFactors(src, dst, rng.uniform(1.0, 6.0, 5), var[3]),
+    ]

@@ -1,14 +1,22 @@
-"""Every factor's analytic Jacobian against central finite differences (seeded)."""
+"""Every factor's analytic Jacobian against central finite differences (seeded), as
+functions and as the blocks of each factor kind."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
 import numpy as np
+import pytest
 
 from estimator.geometry import so3_exp
 from estimator.pgo.factors import detection_factor, prior_factor, range_factor, share_factor
-from tests.helpers import assert_jacobian_close, numeric_jacobian, random_rotations
+from tests.helpers import (
+    assert_block_jacobians,
+    assert_jacobian_close,
+    every_kind,
+    numeric_jacobian,
+    random_rotations,
+)
 
 
 def _block_fd(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarray:
@@ -115,3 +123,13 @@ def test_factors_accept_zero_factors() -> None:
     assert range_factor(z3, z, z).jac_t.shape == (0, 3)
     ev = share_factor(np.zeros((0, 3, 3)), z3, z3, z3, z3, z)
     assert ev.residual.shape == (0, 3) and ev.jac_phi_i.shape == (0, 3, 3)
+
+
+@pytest.mark.parametrize("kind", range(4), ids=["detection", "range", "share", "pair"])
+def test_every_kind_s_jacobian_blocks_match_finite_differences(kind: int) -> None:
+    rng = np.random.default_rng(10 + kind)
+    p = 4
+    block = every_kind(rng, p)[kind]
+    R0 = random_rotations(rng, p)
+    phi, t = rng.normal(scale=0.5, size=(p, 3)), rng.normal(scale=4.0, size=(p, 3))
+    assert_block_jacobians(block, R0, phi, t)

@@ -15,8 +15,11 @@ from estimator.pgo import (
     ShareFactors,
     solve,
 )
+from estimator.pgo.block import Variables
 from estimator.pgo.problem import Problem
+from estimator.pgo.torch_factors import TorchVariables
 from estimator.pgo.torch_pgo import TorchGraph, graph_residual, solve_graph, solve_positions
+from tests.helpers import every_kind, random_rotations
 
 
 def _graph(rng: np.random.Generator) -> PoseGraph:
@@ -61,6 +64,17 @@ def test_torch_residuals_equal_the_scipy_residuals() -> None:
     x = np.random.default_rng(1).normal(size=6 * g.n_vars + 6) * 0.1
     ours = graph_residual(TorchGraph.from_graph(g), torch.as_tensor(x)).numpy()
     np.testing.assert_allclose(ours, Problem(g).residual(x), atol=1e-12)
+
+
+def test_every_kind_s_torch_residual_equals_its_numpy_residual() -> None:
+    rng = np.random.default_rng(3)
+    p = 4
+    R0 = random_rotations(rng, p)
+    phi, t = rng.normal(scale=0.5, size=(p, 3)), rng.normal(scale=4.0, size=(p, 3))
+    tv = TorchVariables(*(torch.as_tensor(a) for a in (R0, phi, t)))
+    for block in every_kind(rng, p):
+        want = block.evaluate(Variables(R0, phi, t)).residual
+        np.testing.assert_allclose(block.torch_residual(tv).numpy(), want, atol=1e-12)
 
 
 def test_torch_pgo_reaches_the_scipy_solution() -> None:
