@@ -24,7 +24,6 @@ import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
-from types import FrameType
 
 from agents.core import AgentCore, AgentCounters, Event, Phase
 from agents.pacing import PgoPacer
@@ -32,7 +31,7 @@ from agents.rehearsal import rehearse
 from swarm_runtime.errors import MessageError
 from swarm_runtime.net.metering import OVERHEAD_BYTES_PER_MSG
 from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, open_session
-from swarm_runtime.process import ParentWatch, tune_allocator
+from swarm_runtime.process import ParentWatch, stop_on_signal, tune_allocator
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import Message, SensorsMsg, decode, encode, keys
 from swarm_runtime.wire.keys import LOAD_TOPICS, Topic
@@ -338,12 +337,8 @@ def run_agent(
         raise ValueError(f"drone id {drone} outside [0, {scenario.n_drones}) of the scenario")
     tune_allocator()  # numpy's 100 kB - 2 MB temporaries from the heap, not mmap
     stop_requested = threading.Event()
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop_requested.set()
-
     for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, on_signal)
+        signal.signal(sig, stop_on_signal(stop_requested))
     with open_session(session) as zs:
         bus = Bus(zs)
         agent = join(scenario, drone, bus, run_id, rejoin)

@@ -28,7 +28,9 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
-from collections.abc import MutableMapping
+import threading
+from collections.abc import Callable, MutableMapping
+from types import FrameType
 
 M_TRIM_THRESHOLD = -1  # glibc's malloc.h
 M_MMAP_THRESHOLD = -3
@@ -80,3 +82,15 @@ class ParentWatch:
 
     def gone(self) -> bool:
         return self.pid is not None and os.getppid() != self.pid
+
+
+def stop_on_signal(stop: threading.Event) -> Callable[[int, FrameType | None], None]:
+    """A signal handler that only sets ``stop``: the loop that checks it stops cleanly (an
+    exception raised at an arbitrary bytecode can leave the inbox queue's lock held, and
+    Zenoh's callback threads then block on it, so undeclaring the subscribers hangs; seen
+    in CI: a launcher outlived a SIGINT by 15-30 s)."""
+
+    def handler(_signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    return handler

@@ -21,7 +21,8 @@ from pathlib import Path
 
 from swarm_runtime.errors import LaunchError
 from swarm_runtime.net.transport import Bus, SessionConfig, free_tcp_port, open_session
-from swarm_runtime.run.record import RunTap, stop_on_signal
+from swarm_runtime.process import stop_on_signal
+from swarm_runtime.run.record import RunTap
 from swarm_runtime.run.recorder import Recorder
 from swarm_runtime.run.recording import RECORDING_NAME, McapRecorder
 from swarm_runtime.run.result import OnProgress, RunResult

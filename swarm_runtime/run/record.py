@@ -15,13 +15,12 @@ import logging
 import signal
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 
 from swarm_runtime.errors import MessageError
 from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, open_session
+from swarm_runtime.process import stop_on_signal
 from swarm_runtime.run.recorder import Recorder
 from swarm_runtime.run.recording import RECORDING_NAME, McapRecorder, recorded_key_exprs
 from swarm_runtime.run.result import OnProgress, RunResult
@@ -90,18 +89,6 @@ class RunTap:
     def _reject(self, item: Inbound, why: str) -> None:
         self.rejected += 1
         log.warning("recorder dropped a %s sample on %s: %s", item.topic, item.key, why)
-
-
-def stop_on_signal(stop: threading.Event) -> Callable[[int, FrameType | None], None]:
-    """A signal handler that only sets ``stop``: the loop that checks it stops cleanly (an
-    exception raised at an arbitrary bytecode can leave the inbox queue's lock held, and
-    Zenoh's callback threads then block on it, so undeclaring the subscribers hangs; seen
-    in CI: a launcher outlived a SIGINT by 15-30 s)."""
-
-    def handler(_signum: int, _frame: FrameType | None) -> None:
-        stop.set()
-
-    return handler
 
 
 def record_swarm(
