@@ -165,11 +165,8 @@ def _supervise(
         if stop.is_set():
             raise _InterruptedError()
         run.drain(bus, 0.05)
-        # the last frame every running agent reported: a fault due at it never cuts an
-        # agent's frame short (the first report of a frame raced the others' before)
-        need = sup.running()
-        frame = max((f for f, n in rec.frames_done.items() if n >= need), default=-1)
-        sup.tick(frame, failures)
+        frame = max(rec.frames_done, default=-1)
+        sup.tick(frame, failures, rec.last_frames)
         now = time.monotonic()
         if on_progress is not None and now - last_progress > 0.2:
             on_progress(rec, frame + 1)

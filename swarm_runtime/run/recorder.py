@@ -97,6 +97,7 @@ class Recorder:
         self.frames_done: dict[int, int] = defaultdict(int)  # frame -> agents recorded
         self._seen: set[tuple[int, int]] = set()  # (frame, drone) of every telemetry taken
         self.duplicates = 0  # telemetry of a (frame, drone) already recorded
+        self.last_frames: dict[int, int] = {}  # drone -> the newest frame it reported
         self.last_rpe: float = float("nan")
         self._sq_err = 0.0
         self._n_err = 0
@@ -129,6 +130,7 @@ class Recorder:
             self.duplicates += 1
             return
         self._seen.add((msg.frame, msg.drone))
+        self.last_frames[msg.drone] = max(msg.frame, self.last_frames.get(msg.drone, -1))
         if msg.frame in self._truth:
             self._write(msg)
         else:

@@ -130,15 +130,19 @@ class Supervisor:
             if i not in self.late:
                 self.start_agent(i, rejoin=False)
 
-    def running(self) -> int:
-        """How many agent processes are running now."""
-        return sum(1 for c in self.agents.values() if c.proc.poll() is None)
-
-    def tick(self, frame: int, failures: list[str]) -> None:
-        """Apply the events due by ``frame`` and react to agents that died."""
+    def tick(self, frame: int, failures: list[str], reported: dict[int, int]) -> None:
+        """Apply the events due by ``frame`` (the newest frame any agent reported) and
+        react to agents that died. ``reported``: each drone's newest reported frame; a
+        crash waits for the crashing agent's own report of its last frame, so it never
+        cuts that frame short (the first report of the frame, from another agent, raced
+        it: networked crash-rejoin-8 lost drone 3's frame 199 in one of three runs)."""
         while self.events and self.events[0][0] <= frame:
-            _, what, i = self.events.pop(0)
+            at, what, i = self.events[0]
             child = self.agents.get(i)
+            running = child is not None and child.proc.poll() is None
+            if what == "kill" and running and reported.get(i, -1) < at:
+                break  # its frame is still in flight
+            self.events.pop(0)
             if what == "kill" and child is not None and child.proc.poll() is None:
                 log.warning(
                     "fault: SIGKILL agent %d (pid %d) at frame %d", i, child.proc.pid, frame
