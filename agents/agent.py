@@ -34,6 +34,7 @@ from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, open_sessio
 from swarm_runtime.process import ParentWatch, stop_on_signal, tune_allocator
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import Message, SensorsMsg, decode, encode, keys
+from swarm_runtime.wire.fields import BoundsError
 from swarm_runtime.wire.keys import LOAD_TOPICS, Topic
 
 log = logging.getLogger(__name__)
@@ -142,7 +143,7 @@ class Agent:
         try:
             msg = decode(item.payload)
         except MessageError as err:
-            self.core.reject(item.key, str(err))
+            self.core.reject(item.key, str(err), isinstance(err, BoundsError))
             return
         event = self.core.receive(item.key, msg, len(item.payload))
         if event is Event.SENSORS and isinstance(msg, SensorsMsg):

@@ -20,7 +20,7 @@ identical estimates.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import numpy as np
@@ -28,8 +28,9 @@ import numpy as np
 from agents.neighbours import NeighbourTable, pvo_to_pose
 from agents.pacing import staggered
 from agents.settings import estimator_config, initial_state, make_matcher
+from agents.trust import Trust, credible_shares, gross_odometry
 from estimator.geometry import pose_from_rotvec, rotvec_of
-from estimator.local import FrameEstimate, FrameInput, LocalEstimator, Share
+from estimator.local import FrameEstimate, FrameInput, FrontEnd, LocalEstimator, Share
 from estimator.matching import Matcher
 from estimator.relocalize import align_rotation, level, rotate_view_by
 from swarm_runtime.faults.links import LossModel, NoLoss
@@ -52,6 +53,9 @@ log = logging.getLogger(__name__)
 
 REJOIN_ROT_SIGMA_RAD = float(np.deg2rad(10.0))  # [rad] a neighbour's stale view of us
 STATE_PERIOD_FRAMES = 10  # full-state broadcast period (and on a neighbour's (re)join)
+FUTURE_FRAMES = 10  # a neighbour's message at most this many frames ahead is kept for later
+EARLY_PER_NEIGHBOUR = 6  # the early buffer holds this many messages per neighbour at most
+ESTIMATOR_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError)  # a failed frame
 TELEMETRY_COUNTERS = tuple(counters(TelemetryMsg))  # the counters telemetry carries
 
 
@@ -83,8 +87,8 @@ class AgentCounters:
     """One agent's counts; those telemetry carries have its fields' names (declared with a
     frames.csv column in :class:`~swarm_runtime.wire.TelemetryMsg`).
 
-    Cumulative: frames, rejected, dropped, late, deadline_misses, pgo_skipped, absent.
-    ``missing`` is the current number of neighbours with stale odometry.
+    Cumulative: all but ``missing`` (neighbours with stale odometry now) and
+    ``quarantine`` (neighbours quarantined now).
     """
 
     frames: int = 0
@@ -94,6 +98,11 @@ class AgentCounters:
     late: int = 0  # neighbour messages of frames this agent had finished
     deadline_misses: int = 0  # realtime frames cut short or over a period late
     pgo_skipped: int = 0  # PGO frames finished with the Kalman update instead
+    out_of_bounds: int = 0  # values outside physical bounds, frames outside the run
+    overflow: int = 0  # early messages dropped from a full buffer
+    quarantined: int = 0  # messages ignored from quarantined neighbours
+    failures: int = 0  # frames whose matcher or PGO failed (ended with the prior)
+    quarantine: int = 0  # neighbours quarantined now
     absent: int = 0  # neighbours whose message of a phase was still missing when it ended
 
 
@@ -137,6 +146,8 @@ class AgentCore:
         self.phase = Phase.IDLE
         self.sensors: SensorsMsg | None = None
         self.states: dict[int, StateMsg] = {}  # each neighbour's latest full state
+        self.trust = Trust()
+        self._front: FrontEnd | None = None
         self._arrived: dict[tuple[Topic, int], set[int]] = {}
         self._future: list[tuple[str, PvoMsg | PosesMsg, int]] = []
         self._realign = False
@@ -153,31 +164,58 @@ class AgentCore:
         topic, src = keys.topic_of(key), keys.drone_of(key)
         if isinstance(msg, ControlMsg) and topic is Topic.CONTROL:
             self.meter.rx(Topic.CONTROL, key, nbytes)
-            return Event.END
+            if msg.frame > self.frame:  # the world's end comes after every frame it sent
+                return Event.END
+            self.reject(key, f"an end after {msg.frame} frames, this agent is at {self.frame}")
+            return None
         if topic is not _TOPIC.get(type(msg)) or src is None or src >= self.scenario.n_drones:
             self.reject(key, f"a {type(msg).__name__} on {key}")
+        elif not isinstance(msg, SensorsMsg | PvoMsg | PosesMsg | StateMsg) or msg.drone != src:
+            self.reject(key, f"a {type(msg).__name__} of another drone on {key}")
+        elif msg.frame >= self.scenario.n_frames:
+            self.reject(key, f"frame {msg.frame} of a {self.scenario.n_frames}-frame run", True)
         elif isinstance(msg, SensorsMsg):
             self.meter.rx(Topic.SENSORS, key, nbytes)
-            if src == self.drone == msg.drone:
+            if src == self.drone:
                 return Event.SENSORS if msg.frame > self.frame else None
             self.reject(key, f"sensors of drone {msg.drone} on {key}")
-        elif isinstance(msg, PvoMsg | PosesMsg | StateMsg) and msg.drone == src:
-            if src != self.drone:
-                self._from_neighbour(key, msg, nbytes)
-        else:
-            self.reject(key, f"a {type(msg).__name__} of another drone on {key}")
+        elif src != self.drone:
+            self._from_neighbour(key, msg, nbytes)
         return None
 
-    def reject(self, key: str, why: str) -> None:
-        """Count a payload that is malformed or not for this agent (it is dropped)."""
-        self.counters.rejected += 1
+    def reject(self, key: str, why: str, out_of_bounds: bool = False) -> None:
+        """Count a payload that is malformed or not for this agent (it is dropped);
+        ``out_of_bounds``: well-formed, but a value or its frame is physically out of
+        bounds, a strike against the sender (:mod:`agents.trust`)."""
+        if out_of_bounds:
+            self.counters.out_of_bounds += 1
+            src = keys.drone_of(key)
+            if src is not None and src != self.drone and 0 <= src < self.scenario.n_drones:
+                self._strike(src)
+        else:
+            self.counters.rejected += 1
         log.debug("rejected a payload on %s: %s", key, why)
+
+    def _strike(self, drone: int) -> None:
+        """A strike against neighbour ``drone``; quarantined, it is forgotten: held still."""
+        if self.trust.strike(drone, max(self.frame, 0)):
+            log.warning(
+                "agent %d: neighbour %d quarantined at frame %d", self.drone, drone, self.frame
+            )
+            self.neighbours.forget(drone)
+            self.states.pop(drone, None)
 
     def _from_neighbour(self, key: str, msg: PvoMsg | PosesMsg | StateMsg, nbytes: int) -> None:
         topic = _AGENT_TOPIC[type(msg)]
+        if self.trust.quarantined(msg.drone, max(self.frame, 0)):
+            self.counters.quarantined += 1
+            return
         if not isinstance(msg, StateMsg):
+            if msg.frame > self.frame + FUTURE_FRAMES and self.frame >= 0:
+                self.reject(key, f"frame {msg.frame}, this agent is at {self.frame}", True)
+                return
             if msg.frame > self.frame:
-                self._future.append((key, msg, nbytes))  # a frame this agent has not started
+                self._keep_early(key, msg, nbytes)  # a frame this agent has not started
                 return
             if msg.frame < self.frame:
                 self.counters.late += 1
@@ -194,6 +232,15 @@ class AgentCore:
             self.neighbours.on_poses(msg)
         else:
             self.states[msg.drone] = msg
+
+    def _keep_early(self, key: str, msg: PvoMsg | PosesMsg, nbytes: int) -> None:
+        """Keep a message of a frame not started yet, dropping the oldest if the buffer is
+        full (it holds EARLY_PER_NEIGHBOUR messages per neighbour)."""
+        self._future.append((key, msg, nbytes))
+        limit = EARLY_PER_NEIGHBOUR * max(self.scenario.n_drones - 1, 1)
+        while len(self._future) > limit:
+            self._future.pop(0)
+            self.counters.overflow += 1
 
     # -- the frame --------------------------------------------------------------------
     def start(self, msg: SensorsMsg) -> PvoMsg:
@@ -227,7 +274,15 @@ class AgentCore:
         if msg is None or self.phase is not Phase.PVO:
             raise RuntimeError(f"share() in phase {self.phase}: start a frame first")
         self.phase = Phase.POSES
-        fe = self.estimator.predict(self._frame_input(msg))
+        inp = self._frame_input(msg)
+        try:
+            fe = self.estimator.predict(inp)
+        except ESTIMATOR_ERRORS as err:  # the matcher failed: the frame goes on unmatched
+            self._failed("matcher", err)
+            fe = self.estimator.predict(replace(inp, bearings=np.zeros((0, 3))))
+        self._front = fe
+        for drone in gross_odometry(fe, inp.fresh, self.estimator.config.uwb_sigma_m):
+            self._strike(drone)
         return PosesMsg(
             frame=msg.frame,
             drone=self.drone,
@@ -237,6 +292,11 @@ class AgentCore:
             observed=fe.match.matched.copy(),
             ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
         )
+
+    def _failed(self, what: str, err: Exception) -> None:
+        self.counters.failures += 1
+        log.warning("agent %d frame %d: the %s failed (%s); the frame ends with the prior",
+                    self.drone, self.frame, what, err)  # fmt: skip
 
     def _frame_input(self, msg: SensorsMsg) -> FrameInput:
         n = self.scenario.n_drones
@@ -272,13 +332,39 @@ class AgentCore:
         if due and not optimize:
             self.counters.pgo_skipped += 1
         ran = optimize and due
-        shares = tuple(_share(p) for p in self.neighbours.shares(self.frame))
-        est = self.estimator.update(shares, ran)
+        shares = tuple(_share(p) for p in self._credible(self.neighbours.shares(self.frame)))
+        est, ran = self._update(shares, ran)
         self.counters.frames += 1
+        self.counters.quarantine = self.trust.count(self.frame)
         self.phase = Phase.IDLE
         for k in [k for k in self._arrived if k[1] < self.frame]:
             del self._arrived[k]
         return FrameOutput(estimate=est, ran_pgo=ran)
+
+    def _credible(self, shares: list[PosesMsg]) -> list[PosesMsg]:
+        """The neighbours' front ends without those grossly off this drone's own
+        estimates (a strike against each of their senders)."""
+        if self._front is None:
+            return shares
+        keep, liars = credible_shares(self._front, shares)
+        for drone in liars:
+            self._strike(drone)
+        return keep
+
+    def _update(self, shares: tuple[Share, ...], ran: bool) -> tuple[FrameEstimate, bool]:
+        """The estimator's update; if it fails, or leaves a non-finite state, the frame
+        ends with the prior (counted in ``failures``)."""
+        fe = self._front
+        try:
+            est = self.estimator.update(shares, ran)
+            if self.estimator.finite():
+                return est, ran
+            err: Exception = FloatingPointError("a non-finite state")
+        except ESTIMATOR_ERRORS as e:
+            err = e
+        self._failed("PGO" if ran else "update", err)
+        assert fe is not None
+        return self.estimator.fall_back(fe), False
 
     def telemetry(self, out: FrameOutput, latency_ms: float) -> TelemetryMsg:
         """What this agent reports about the frame it finished: ``out`` and the counters;

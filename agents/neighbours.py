@@ -60,6 +60,13 @@ class NeighbourTable:
         if nb is not None and (nb.share is None or msg.frame >= nb.share.frame):
             nb.share = msg
 
+    def forget(self, drone: int) -> None:
+        """Drop what ``drone`` said (its odometry history and its share): from now on it is
+        held still until it is heard again."""
+        nb = self.table.get(drone)
+        if nb is not None:
+            nb.recent, nb.share = [], None
+
     def increments(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """(N, 4, 4) increments for ``frame`` (held where lost) and (N,) bool fresh."""
         fresh = np.ones(self.n, dtype=bool)

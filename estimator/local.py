@@ -310,13 +310,30 @@ class LocalEstimator:
             cov[m, :, 3:] = 0.0
             cov[m, 3:, 3:] = fe.match.variance[m, None, None] * np.eye(3)
             joint = None if joint is None else block_diagonal(cov)  # matches replace priors
+        return self._keep(T, cov, joint, fe.match)
+
+    def fall_back(self, fe: FrontEnd) -> FrameEstimate:
+        """End the frame of ``fe`` with its propagated prior alone, as if nothing had been
+        measured (what an agent does when the frame's PGO or update failed)."""
+        self._front = None
+        return self._keep(fe.T_prior.copy(), fe.cov.copy(), fe.cov_joint, fe.match)
+
+    def finite(self) -> bool:
+        """Whether the state (poses and covariances) holds only finite numbers."""
+        ok = bool(np.isfinite(self.T).all() and np.isfinite(self.cov).all())
+        return ok and (self.cov_joint is None or bool(np.isfinite(self.cov_joint).all()))
+
+    def _keep(
+        self, T: np.ndarray, cov: np.ndarray, joint: np.ndarray | None, match: MatchResult
+    ) -> FrameEstimate:
+        """Make the frame's poses (P, 4, 4) and covariances (blocks or joint) the state."""
         self.T = T
         if joint is not None:
             self.cov_joint = bound_joint_covariance(0.5 * (joint + joint.T), _LO, _HI)
             self.cov = diagonal_blocks(self.cov_joint)
         else:
             self.cov = bound_covariance(0.5 * (cov + np.swapaxes(cov, 1, 2)), _LO, _HI)
-        return self.estimate(fe.match)
+        return self.estimate(match)
 
     def _kalman(self, fe: FrontEnd, joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The frame's own matches and ranges fused with ``joint`` (6P, 6P), the PGO's

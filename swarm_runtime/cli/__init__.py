@@ -8,10 +8,13 @@
     swarm world SCENARIO --connect tcp/HOST:PORT --run-id RUN
     swarm report RUN_DIR
     swarm feed RECORDING --connect tcp/HOST:PORT --run-id RUN
-    swarm bench paper [--out DIR] [--seeds N] [--quick] [--jobs N]
+    swarm record SCENARIO --connect tcp/HOST:PORT --run-id RUN --out DIR
+    swarm router | monitor | certs | train | bench ...
 
-Exit status: 0 success, 1 run failed, 2 bad input (scenario, arguments, run directory),
-3 network or launch failure, 130 interrupted. Errors are one clear message, no traceback.
+Exit status (swarm_runtime.run.result.ExitCode): 0 every agent finished every frame;
+1 the run ended but did not (the reason on one line, and in run.json "outcome"); 2 bad
+input (scenario, arguments, run directory, recording, certificates); 3 the network or
+the launch failed; 130 interrupted. Errors are one clear message, no traceback.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from swarm_runtime.errors import (  # noqa: E402
     SecurityError,
 )
 from swarm_runtime.run.recording import RecordingError  # noqa: E402
+from swarm_runtime.run.result import ExitCode  # noqa: E402
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -55,15 +59,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         code: int = args.func(args)
         return code
-    except ScenarioError as err:
+    except (ScenarioError, ReportError, SecurityError, RecordingError) as err:
         print(f"error: {err}", file=sys.stderr)
-        return 2
-    except (ReportError, SecurityError, RecordingError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+        return int(ExitCode.BAD_INPUT)
     except LaunchError as err:
         print(f"error: {err}", file=sys.stderr)
-        return 3
+        return int(ExitCode.NETWORK)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return int(ExitCode.INTERRUPTED)

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from swarm_runtime.errors import ReportError
-from swarm_runtime.run.result import OnProgress, RunResult, default_run_dir
+from swarm_runtime.run.result import ExitCode, OnProgress, RunResult, default_run_dir
 from swarm_runtime.scenario import Scenario, dump_scenario, load_scenario
 
 if TYPE_CHECKING:
@@ -85,10 +85,12 @@ def execute(sc: Scenario, run_dir: Path, go: Callable[[OnProgress], RunResult]) 
         report = write_report(run_dir)
     except ReportError as err:
         print(f"error: the run left no report: {err}", file=sys.stderr)
-        return 1
+        return int(ExitCode.INCOMPLETE)
     print(format_summary(report))
     print(f"run directory: {run_dir}")
-    return 0 if result.finished else 1
+    if not result.finished:
+        print(f"error: {result.reason} (run.json: outcome)", file=sys.stderr)
+    return int(result.code)
 
 
 def cmd_run(args: argparse.Namespace) -> int:

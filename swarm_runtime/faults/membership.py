@@ -25,3 +25,16 @@ def membership_schedule(sc: Scenario) -> dict[int, list[tuple[int, bool]]]:
     for lj in sc.faults.late_joins:
         out.setdefault(int(math.ceil(lj.at_s * rate)), []).append((lj.drone, True))
     return out
+
+
+def expected_agents(sc: Scenario) -> list[frozenset[int]]:
+    """(F,) the drones whose agents should report each frame: every drone, but for the
+    crashed ones until they restart and the late joiners until they join."""
+    present = set(range(sc.n_drones)) - {lj.drone for lj in sc.faults.late_joins}
+    schedule = membership_schedule(sc)
+    out = []
+    for frame in range(sc.n_frames):
+        for drone, here in schedule.get(frame, []):
+            (present.add if here else present.discard)(drone)
+        out.append(frozenset(present))
+    return out

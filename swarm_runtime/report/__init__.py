@@ -84,11 +84,13 @@ def format_summary(report: RunReport) -> str:
     planned = m.get("frames_planned")
     per = list(m["rpe_rmse_m_per_drone"].values())
     match, comm, lat = m["match"], m["comm"], m["latency_ms"]
+    done = m["frames"] if m.get("frames_finished") is None else m["frames_finished"]
+    reason = (m.get("outcome") or {}).get("reason", "")
     lines = [
         f"{m['scenario']}: {m['drones']} drones, matcher {m['matcher']}, "
         f"pgo {'on' if m['pgo'] else 'off'}, {m['mode']}, seed {m['seed']}, "
-        f"{m['frames']}/{planned if planned is not None else '?'} frames"
-        f"{'' if m['finished'] else ' (NOT finished)'}",
+        f"{done}/{planned if planned is not None else '?'} frames finished"
+        + ("" if m["finished"] else f" (NOT finished: {reason or 'see run.json'})"),
         f"  RPE RMSE  {_fmt(m['rpe_rmse_m'], '.3f', ' m')}"
         + (f" (per drone {min(per):.3f} .. {max(per):.3f} m)" if per else ""),
         "  match     n/a (matcher none)"

@@ -84,8 +84,20 @@ class Reliability(_Doc):
     per_agent: dict[str, dict[str, int]]
 
 
+class Outcome(_Doc):
+    """How the run ended: the exit status of swarm run and its reason."""
+
+    code: int
+    reason: str
+
+
 class RunMetrics(_Doc):
-    """The metrics.json document of one run."""
+    """The metrics.json document of one run.
+
+    frames: distinct frames with an estimate; frames_finished: frames every agent that
+    should have (all but the crashed and the not yet joined) reported (null for older
+    runs).
+    """
 
     scenario: str
     drones: int
@@ -106,6 +118,8 @@ class RunMetrics(_Doc):
     reliability: Reliability
     wall_s: float | None  # [s]
     realtime_factor: float | None  # simulated over wall time
+    frames_finished: int | None = None
+    outcome: Outcome | None = None
 
 
 def estimate_errors(est: Table) -> np.ndarray:
@@ -252,6 +266,8 @@ def compute_metrics(data: RunData) -> RunMetrics:
         "reliability": _reliability(info, data.comm, data.frames),
         "wall_s": wall,
         "realtime_factor": covered_s / wall if wall is not None and wall > 0 else None,
+        "frames_finished": info.frames_finished,
+        "outcome": info.outcome,
     }
     return RunMetrics.model_validate(to_json_safe(doc))
 

@@ -55,6 +55,8 @@ class RunInfo(BaseModel):
     wall_s: float | None = None  # [s] wall-clock duration, null if unknown
     finished: bool = False
     overhead_model: dict[str, Any] | None = None
+    frames_finished: int | None = None  # by every agent that should (older runs: unknown)
+    outcome: dict[str, Any] | None = None  # {code, reason}: how the run ended
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from swarm_runtime.process import stop_on_signal
 from swarm_runtime.run.record import RunTap
 from swarm_runtime.run.recorder import Recorder
 from swarm_runtime.run.recording import RECORDING_NAME, McapRecorder
-from swarm_runtime.run.result import OnProgress, RunResult
+from swarm_runtime.run.result import OnProgress, RunResult, outcome
 from swarm_runtime.run.supervisor import GRACE_S, Child, Supervisor, spawn, stop_children
 from swarm_runtime.scenario import Scenario
 
@@ -137,16 +137,22 @@ def run_swarm(
 def _close(
     run: RunTap, sup: Supervisor, finished: bool, wall_s: float, failures: list[str]
 ) -> RunResult:
-    """Finalize the run directory (run.json, the recording) once every child is reaped."""
+    """Finalize the run directory (run.json, the recording) once every child is reaped.
+    ``finished``: the world ended normally; the run finished if every agent finished
+    every frame it should have (:func:`~swarm_runtime.run.result.outcome`)."""
     rec = run.rec
-    frames = len(rec.complete_frames())
+    done, reason = outcome(rec, rec.scenario.n_frames, failures, finished)
     exit_codes = {c.name: c.proc.returncode for c in sup.all}
     extra = {"exit_codes": exit_codes, "failures": failures, "restarts": sup.restarts}
     if run.tap is not None:
         run.tap.close()
         extra["recording"] = RECORDING_NAME
-    rec.close(wall_s, finished, extra)
-    return RunResult(rec.run_dir, finished, frames, wall_s, tuple(failures))
+    interrupted = "interrupted" in failures
+    result = RunResult(
+        rec.run_dir, done, rec.finished_frames(), wall_s, tuple(failures), reason, interrupted
+    )
+    rec.close(wall_s, done, extra | result.run_json())
+    return result
 
 
 def _supervise(
@@ -169,7 +175,7 @@ def _supervise(
         sup.tick(frame, failures, rec.last_frames)
         now = time.monotonic()
         if on_progress is not None and now - last_progress > 0.2:
-            on_progress(rec, frame + 1)
+            on_progress(rec, rec.finished_frames())
             last_progress = now
         code = world.proc.poll()
         if code is not None:

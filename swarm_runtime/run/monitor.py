@@ -32,7 +32,8 @@ class DroneRow:
     stamps: deque[tuple[float, int, int]] = field(default_factory=lambda: deque(maxlen=200))
     latency_ms: float = float("nan")
     rpe_m: float = float("nan")
-    rejected: int = 0
+    rejected: int = 0  # payloads this agent rejected (malformed or out of bounds)
+    quarantine: int = 0  # neighbours this agent has quarantined now
 
     def rates(self, now: float) -> tuple[float, float, float]:
         """(frames/s, tx B/s, rx B/s) over the last WINDOW_S seconds of wall time."""
@@ -74,12 +75,13 @@ class Monitor:
                 msg = decode(item.payload)
             except MessageError:
                 msg = None
-            if isinstance(msg, TruthMsg):
+            topic = keys.topic_of(item.key)
+            if isinstance(msg, TruthMsg) and topic is Topic.TRUTH:
                 self.truth[msg.frame] = true_relative(msg.poses_w)
                 for old in [f for f in self.truth if f < msg.frame - 50]:
                     del self.truth[old]
-            elif isinstance(msg, TelemetryMsg):
-                self._on_telemetry(msg)
+            elif isinstance(msg, TelemetryMsg) and keys.drone_of(item.key) == msg.drone:
+                self._on_telemetry(msg)  # identity from the key: no drone speaks for another
             item = self.bus.get(0.0)
 
     def _on_telemetry(self, msg: TelemetryMsg) -> None:
@@ -90,7 +92,8 @@ class Monitor:
             row.frame = max(row.frame, msg.frame)
             row.stamps.append((time.monotonic(), tx, rx))
             row.latency_ms = msg.latency_ms
-            row.rejected = msg.rejected
+            row.rejected = msg.rejected + msg.out_of_bounds
+            row.quarantine = msg.quarantine
             rel = self.truth.get(msg.frame)
             if rel is not None and rel.shape[0] == msg.t_est.shape[0]:
                 err = np.delete(msg.t_est - rel[msg.drone], msg.drone, axis=0)
@@ -101,7 +104,7 @@ class Monitor:
         now = time.monotonic()
         out = [
             f"{'drone':>5} {'alive':>5} {'frame':>6} {'Hz':>5} {'tx B/s':>8} {'rx B/s':>8}"
-            f" {'lat ms':>7} {'RPE m':>6} {'rej':>4}"
+            f" {'lat ms':>7} {'RPE m':>6} {'rej':>4} {'quar':>4}"
         ]
         with self.lock:
             for j in sorted(self.rows):
@@ -111,6 +114,6 @@ class Monitor:
                 lat = "-" if np.isnan(r.latency_ms) else f"{r.latency_ms:.1f}"
                 out.append(
                     f"{j:>5} {'yes' if r.alive else 'no':>5} {r.frame:>6} {hz:>5.1f}"
-                    f" {tx:>8.0f} {rx:>8.0f} {lat:>7} {rpe:>6} {r.rejected:>4}"
+                    f" {tx:>8.0f} {rx:>8.0f} {lat:>7} {rpe:>6} {r.rejected:>4} {r.quarantine:>4}"
                 )
         return out

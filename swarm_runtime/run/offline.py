@@ -19,7 +19,7 @@ from agents.lockstep import LockstepSwarm, through_wire
 from swarm_runtime.process import tune_allocator
 from swarm_runtime.run.recorder import Recorder
 from swarm_runtime.run.recording import RECORDING_NAME, McapRecorder
-from swarm_runtime.run.result import OnProgress, RunResult
+from swarm_runtime.run.result import OnProgress, RunResult, outcome
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import AgentMessage, Message, encode, keys
 from swarm_runtime.world.feed import FeedFrame, world_feed
@@ -86,5 +86,8 @@ def run_offline(
     if tap is not None:
         tap.close()
     wall = time.perf_counter() - t0
-    rec.close(wall, finished=True, extra={"recording": RECORDING_NAME} if record else None)
-    return RunResult(run_dir, True, frames, wall)
+    done, reason = outcome(rec, frames, [], ended=True)
+    result = RunResult(run_dir, done, rec.finished_frames(), wall, (), reason)
+    extra = {"recording": RECORDING_NAME} if record else {}
+    rec.close(wall, finished=done, extra=extra | result.run_json())
+    return result

@@ -23,7 +23,7 @@ from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, open_sessio
 from swarm_runtime.process import stop_on_signal
 from swarm_runtime.run.recorder import Recorder
 from swarm_runtime.run.recording import RECORDING_NAME, McapRecorder, recorded_key_exprs
-from swarm_runtime.run.result import OnProgress, RunResult
+from swarm_runtime.run.result import OnProgress, RunResult, outcome
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import ControlMsg, TelemetryMsg, TruthMsg, decode, keys
 from swarm_runtime.wire.keys import Topic
@@ -125,7 +125,7 @@ def record_swarm(
                     run.drain(bus, 0.1)
                     started = started or bool(rec.frames_done)
                     if on_progress is not None:
-                        on_progress(rec, len(rec.complete_frames()))
+                        on_progress(rec, rec.finished_frames())
                     if started and run.idle_s() > idle:
                         failures.append(f"no sample for {idle:.0f} s; the swarm stopped?")
                         break
@@ -143,11 +143,14 @@ def record_swarm(
 
 def _close(run: RunTap, wall_s: float, failures: list[str]) -> RunResult:
     rec = run.rec
-    frames = len(rec.complete_frames())
-    finished = run.ended and frames >= rec.scenario.n_frames
+    done, reason = outcome(rec, rec.scenario.n_frames, failures, run.ended)
     extra: dict[str, object] = {"failures": failures, "rejected_samples": run.rejected}
     if run.tap is not None:
         run.tap.close()
         extra["recording"] = RECORDING_NAME
-    rec.close(wall_s, finished, extra)
-    return RunResult(rec.run_dir, finished, frames, wall_s, tuple(failures))
+    interrupted = "interrupted" in failures
+    result = RunResult(
+        rec.run_dir, done, rec.finished_frames(), wall_s, tuple(failures), reason, interrupted
+    )
+    rec.close(wall_s, done, extra | result.run_json())
+    return result

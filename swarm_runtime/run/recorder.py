@@ -21,6 +21,7 @@ from typing import IO, Any
 import numpy as np
 
 from estimator.geometry import so3_exp
+from swarm_runtime.faults.membership import expected_agents
 from swarm_runtime.net.metering import OVERHEAD_MODEL
 from swarm_runtime.scenario import Scenario, dump_scenario
 from swarm_runtime.wire import TelemetryMsg, TruthMsg
@@ -96,6 +97,9 @@ class Recorder:
         self._flushed_second = -1
         self.frames_done: dict[int, int] = defaultdict(int)  # frame -> agents recorded
         self._seen: set[tuple[int, int]] = set()  # (frame, drone) of every telemetry taken
+        self._by_frame: dict[int, set[int]] = {}  # frame -> drones that reported it
+        self._expected = expected_agents(scenario)  # frame -> drones that should
+        self._finished: set[int] = set()  # frames every expected drone reported
         self.duplicates = 0  # telemetry of a (frame, drone) already recorded
         self.last_frames: dict[int, int] = {}  # drone -> the newest frame it reported
         self.last_rpe: float = float("nan")
@@ -119,10 +123,19 @@ class Recorder:
         for tel in self._pending.pop(msg.frame, []):
             self._write(tel)
 
-    def complete_frames(self) -> list[int]:
-        """The frames every drone of the scenario has reported."""
-        n = self.scenario.n_drones
-        return [f for f, count in self.frames_done.items() if count >= n]
+    def finished_frames(self) -> int:
+        """How many frames every agent that should report them has reported (all drones
+        but those crashed or not joined yet, :func:`expected_agents`)."""
+        return len(self._finished)
+
+    def unfinished(self, upto: int | None = None) -> dict[int, list[int]]:
+        """drone -> the frames (before ``upto``, default all) it should have reported and
+        did not."""
+        out: dict[int, list[int]] = {}
+        for f, due in enumerate(self._expected[:upto]):
+            for d in due - self._by_frame.get(f, set()):
+                out.setdefault(d, []).append(f)
+        return out
 
     def on_telemetry(self, msg: TelemetryMsg) -> None:
         """Record one agent's frame (once: a repeated (frame, drone) is ignored)."""
@@ -130,6 +143,10 @@ class Recorder:
             self.duplicates += 1
             return
         self._seen.add((msg.frame, msg.drone))
+        done = self._by_frame.setdefault(msg.frame, set())
+        done.add(msg.drone)
+        if msg.frame < len(self._expected) and self._expected[msg.frame] <= done:
+            self._finished.add(msg.frame)
         self.last_frames[msg.drone] = max(msg.frame, self.last_frames.get(msg.drone, -1))
         if msg.frame in self._truth:
             self._write(msg)

@@ -10,7 +10,9 @@ messages have one layout. Numeric arrays always travel as little-endian raw byte
 
 :func:`decode` checks the size limit *before* unpacking, then the version, the kind, the
 field count and every field through its codec (sizes, id ranges, that every number is
-finite), and raises :class:`MessageError` otherwise; subscribers drop and count such
+finite), then every value against its declared physical bound, and raises
+:class:`MessageError` otherwise (:class:`~swarm_runtime.wire.fields.BoundsError` for a
+value out of bounds); subscribers drop and count such
 payloads. The float encodings send non-finite numbers, and receivers reject them.
 """
 
@@ -24,7 +26,7 @@ import numpy as np
 
 from swarm_runtime.errors import MessageError
 from swarm_runtime.wire.compact import COMPACT
-from swarm_runtime.wire.fields import Context, Field, fields_of
+from swarm_runtime.wire.fields import Context, Field, check_bounds, fields_of
 from swarm_runtime.wire.messages import (
     AGENT_KINDS,
     ENCODING_CODE,
@@ -170,6 +172,7 @@ def decode(payload: bytes, expect: type | None = None) -> Message:
         older = "" if least == most else f" ({least} from older writers)"
         raise MessageError(f"{lay.name} message has {len(f)} fields, expected {most}{older}")
     msg = lay.cls(**_unpack_fields(lay, f))
+    check_bounds(lay.cls, msg)
     if expect is not None and not isinstance(msg, expect):
         raise MessageError(f"expected {expect.__name__}, got {type(msg).__name__}")
     msg_: Message = msg

@@ -75,7 +75,9 @@ class Field:
     (None: not a counter); level: the counter is a current level (the report counts the
     frames where it is above 0), not a cumulative count (the report takes its last,
     largest value). optional: a trailing field that older writers did not send;
-    decoded as ``default`` when absent.
+    decoded as ``default`` when absent. bound: the physical range (lo, hi) of its values
+    in its unit, scalars or one per column of the last dim; a decoded value outside it is
+    rejected (:func:`check_bounds`); NaN (an absent value) passes.
     """
 
     doc: str
@@ -88,12 +90,14 @@ class Field:
     level: bool = False
     optional: bool = False
     default: Any = None
+    bound: tuple[Any, Any] | None = None
 
     def describe(self) -> str:
-        """One line for the recording's schema: shape, doc, [unit; frame]."""
+        """One line for the recording's schema: shape, doc, [unit; frame], bounds."""
         shape = "" if not self.shape else f"({', '.join(str(d) for d in self.shape)}) "
         where = "; ".join(x for x in (self.unit, self.frame) if x)
-        return f"{shape}{self.doc}" + (f" [{where}]" if where else "")
+        text = f"{shape}{self.doc}" + (f" [{where}]" if where else "")
+        return text if self.bound is None else f"{text}, within {_range(self.bound)}"
 
 
 def declare(
@@ -109,10 +113,11 @@ def declare(
     optional: bool = False,
     default: Any = None,
     factory: Callable[[], Any] | None = None,
+    bound: tuple[Any, Any] | None = None,
 ) -> Any:
     """A dataclass field carrying its :class:`Field` declaration (``metadata["wire"]``);
     ``default`` / ``factory`` give the dataclass default."""
-    spec = Field(doc, codec, unit, frame, shape, column, metric, level, optional, default)
+    spec = Field(doc, codec, unit, frame, shape, column, metric, level, optional, default, bound)
     meta = {"wire": spec}
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
@@ -126,9 +131,38 @@ def fields_of(cls: type) -> tuple[tuple[str, Field], ...]:
     return tuple((f.name, f.metadata["wire"]) for f in dataclasses.fields(cls))
 
 
+class BoundsError(MessageError):
+    """A well-formed payload with a value outside its field's physical bounds."""
+
+
+def check_bounds(cls: type, msg: Any) -> None:
+    """Raise :class:`BoundsError` if a value of ``msg`` is outside its declared bound."""
+    bounded = _BOUNDED.get(cls)
+    for name, spec in _bounded(cls) if bounded is None else bounded:
+        value = getattr(msg, name)
+        lo, hi = spec.bound  # type: ignore[misc]
+        a = np.asarray(value, dtype=float)
+        if a.size and bool(np.any((a < lo) | (a > hi))):
+            raise BoundsError(f"{name} holds values outside [{lo}, {hi}] {spec.unit}".rstrip())
+
+
+_BOUNDED: dict[type, tuple[tuple[str, Field], ...]] = {}
+
+
+def _bounded(cls: type) -> tuple[tuple[str, Field], ...]:
+    out = tuple((n, s) for n, s in fields_of(cls) if s.bound is not None)
+    _BOUNDED[cls] = out
+    return out
+
+
 def field_docs(cls: type) -> dict[str, str]:
     """name -> one-line description of every field (the recording's schema)."""
     return {name: spec.describe() for name, spec in fields_of(cls)}
+
+
+def _range(bound: tuple[Any, Any]) -> str:
+    lo, hi = (np.asarray(b, dtype=float).tolist() for b in bound)
+    return f"[{lo}, {hi}]"
 
 
 # ----------------------------------------------------------------------------- checks

@@ -57,6 +57,21 @@ class WireEncoding(StrEnum):
     FLOAT64 = "float64"
 
 
+# Physical bounds of what a message may say (declared with the fields below; a decoded
+# value outside them is rejected, never propagated into an estimate). Generous for any
+# swarm of drones, tight enough that an absurd value cannot poison a solve.
+MAX_POSITION_M = 5_000.0  # [m] a relative or world position
+MAX_RANGE_M = 1_000.0  # [m] a UWB range
+MAX_STEP_M = 100.0  # [m] one frame's translation (1 km/s at 10 Hz)
+MAX_VAR_M2 = 1e6  # [m^2] a position variance (1 km standard deviation)
+MAX_TIME_S = 1e7  # [s] simulated time (about 115 days)
+MAX_LATENCY_MS = 1e7  # [ms]
+PI = float(np.pi)
+INCREMENT = ((-PI,) * 3 + (-MAX_STEP_M,) * 3, (PI,) * 3 + (MAX_STEP_M,) * 3)  # [rad, m]
+POSITION = (-MAX_POSITION_M, MAX_POSITION_M)
+VARIANCE = (0.0, MAX_VAR_M2)
+ROTVEC = (-PI, PI)  # each component of a rotation vector of norm <= pi [rad]
+
 ENCODING_CODE = {WireEncoding.FLOAT32: 0, WireEncoding.FLOAT64: 1, WireEncoding.COMPACT: 2}
 FLOAT_DTYPE: dict[WireEncoding, np.dtype] = {WireEncoding.FLOAT32: F32, WireEncoding.FLOAT64: F64}
 
@@ -66,16 +81,20 @@ class SensorsMsg:
     """One frame of drone ``drone``'s sensors (simulator -> agent)."""
 
     frame: int = declare("frame index k", FRAME)
-    time_s: float = declare("k / rate_hz", Real(), "s")
+    time_s: float = declare("k / rate_hz", Real(), "s", bound=(0.0, MAX_TIME_S))
     drone: int = declare("the observer i", DRONE)
     pvo: np.ndarray = declare(
-        "body-frame increment dT_i", Array((6,), F64), "rotvec rad, t m", "", (6,)
-    )
+        "body-frame increment dT_i", Array((6,), F64), "rotvec rad, t m", "", (6,),
+        bound=INCREMENT,
+    )  # fmt: skip
     range_ids: np.ndarray = declare("int, drones ranged by UWB", Ids("K"), shape=("K",))
-    ranges_m: np.ndarray = declare("UWB ranges", Array(("K",), F32), "m", shape=("K",))
-    bearings: np.ndarray = declare(
-        "anonymous unit bearings", Array(("D", 3), F32), "", "observer body frame", ("D", 3)
+    ranges_m: np.ndarray = declare(
+        "UWB ranges", Array(("K",), F32), "m", shape=("K",), bound=(0.0, MAX_RANGE_M)
     )
+    bearings: np.ndarray = declare(
+        "anonymous unit bearings", Array(("D", 3), F32), "", "observer body frame", ("D", 3),
+        bound=(-1.001, 1.001),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -83,10 +102,11 @@ class TruthMsg:
     """Ground truth of one frame (simulator -> recorder only, never to agents)."""
 
     frame: int = declare("frame index k", FRAME)
-    time_s: float = declare("k / rate_hz", Real(), "s")
+    time_s: float = declare("k / rate_hz", Real(), "s", bound=(0.0, MAX_TIME_S))
     poses_w: np.ndarray = declare(
-        "true poses T_W_i", Array(("N", 6), F64), "rotvec rad, position m", "world", ("N", 6)
-    )
+        "true poses T_W_i", Array(("N", 6), F64), "rotvec rad, position m", "world", ("N", 6),
+        bound=((-PI,) * 3 + (-1e6,) * 3, (PI,) * 3 + (1e6,) * 3),
+    )  # fmt: skip
     labels: tuple[np.ndarray, ...] = declare(
         "N lists (D_i,) int, true id of each detection of drone i, -1 = fake", Labels("N")
     )
@@ -99,8 +119,9 @@ class PvoMsg:
     frame: int = declare("frame index k", FRAME)
     drone: int = declare("the sender i", DRONE)
     pvo: np.ndarray = declare(
-        "odometry increment", Array((6,)), "rotvec rad, t m", "sender body frame at k-1", (6,)
-    )
+        "odometry increment", Array((6,)), "rotvec rad, t m", "sender body frame at k-1", (6,),
+        bound=INCREMENT,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -114,8 +135,12 @@ class PosesMsg:
     frame: int = declare("frame index k", FRAME)
     drone: int = declare("the sender i", DRONE)
     ids: np.ndarray = declare("int, targets j", Ids("K"), shape=("K",))
-    t: np.ndarray = declare("front-end t_i_j", Array(("K", 3)), "m", "sender body frame", ("K", 3))
-    var: np.ndarray = declare("isotropic variance", Array(("K",)), "m^2", shape=("K",))
+    t: np.ndarray = declare(
+        "front-end t_i_j", Array(("K", 3)), "m", "sender body frame", ("K", 3), bound=POSITION
+    )
+    var: np.ndarray = declare(
+        "isotropic variance", Array(("K",)), "m^2", shape=("K",), bound=VARIANCE
+    )
     observed: np.ndarray = declare(
         "bool, target matched to a detection this frame; (0,) = not given",
         Flags("K"),
@@ -128,6 +153,7 @@ class PosesMsg:
         "m",
         shape=("K?",),
         factory=lambda: np.zeros(0, dtype=np.float32),
+        bound=(-1.0, MAX_RANGE_M),
     )
 
 
@@ -144,17 +170,20 @@ class TelemetryMsg:
     drone: int = declare("the observer i", DRONE)
     t_est: np.ndarray = declare(
         "estimated t_i_j for every j, 0 for i", Array(("N", 3), F64), "m", "i's body frame",
-        ("N", 3),
+        ("N", 3), bound=POSITION,
     )  # fmt: skip
     var: np.ndarray = declare(
-        "isotropic variance of t_est, 0 for i", Array(("N",), F32), "m^2", shape=("N",)
-    )
+        "isotropic variance of t_est, 0 for i", Array(("N",), F32), "m^2", shape=("N",),
+        bound=VARIANCE,
+    )  # fmt: skip
     assignment: np.ndarray = declare(
         "int, detection matched to each j, -1 = none",
         Array(("N",), I16, lo=-1, hi=MAX_DETECTIONS - 1),
         shape=("N",),
     )
-    latency_ms: float = declare("compute time of the frame", Real(), "ms")
+    latency_ms: float = declare(
+        "compute time of the frame", Real(), "ms", bound=(0.0, MAX_LATENCY_MS)
+    )
     comm: dict[str, list[int]] = declare(
         "topic -> [tx bytes, tx msgs, rx bytes, rx msgs] of the frame",
         CommCounts(),
@@ -186,6 +215,29 @@ class TelemetryMsg:
         "(cumulative)",
         COUNT, column="pgo_skipped", metric="pgo_skipped", default=0, optional=True,
     )  # fmt: skip
+    out_of_bounds: int = declare(
+        "payloads with a value outside its physical bounds, or for a frame outside the run "
+        "or too far ahead (cumulative)",
+        COUNT, column="out_of_bounds", metric="out_of_bounds", default=0, optional=True,
+    )  # fmt: skip
+    overflow: int = declare(
+        "early messages dropped, oldest first: the buffer of messages for frames not "
+        "started yet was full (cumulative)",
+        COUNT, column="overflow", metric="overflow", default=0, optional=True,
+    )  # fmt: skip
+    quarantined: int = declare(
+        "messages ignored from quarantined neighbours (cumulative)",
+        COUNT, column="quarantined", metric="quarantined", default=0, optional=True,
+    )  # fmt: skip
+    failures: int = declare(
+        "frames whose matcher or PGO failed, ended with the prior (cumulative)",
+        COUNT, column="failures", metric="failures", default=0, optional=True,
+    )  # fmt: skip
+    quarantine: int = declare(
+        "neighbours quarantined now",
+        COUNT, column="quarantine", metric="quarantine_frames", level=True, default=0,
+        optional=True,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -208,10 +260,15 @@ class StateMsg:
     drone: int = declare("the sender i", DRONE)
     ids: np.ndarray = declare("int, targets j", Ids("K"), shape=("K",))
     rotvec: np.ndarray = declare(
-        "rotation of each target", Array(("K", 3)), "rad", "sender body frame", ("K", 3)
+        "rotation of each target", Array(("K", 3)), "rad", "sender body frame", ("K", 3),
+        bound=ROTVEC,
+    )  # fmt: skip
+    t: np.ndarray = declare(
+        "t_i_j", Array(("K", 3)), "m", "sender body frame", ("K", 3), bound=POSITION
     )
-    t: np.ndarray = declare("t_i_j", Array(("K", 3)), "m", "sender body frame", ("K", 3))
-    var: np.ndarray = declare("isotropic position variance", Array(("K",)), "m^2", shape=("K",))
+    var: np.ndarray = declare(
+        "isotropic position variance", Array(("K",)), "m^2", shape=("K",), bound=VARIANCE
+    )
 
 
 Message = SensorsMsg | TruthMsg | PvoMsg | PosesMsg | TelemetryMsg | ControlMsg | StateMsg

@@ -156,13 +156,15 @@ def _publish_frames(
 
 
 def _drain(bus: Bus, done: dict[int, set[int]], timeout_s: float = 0.0) -> None:
+    """Note every agent's telemetry that arrives: frame -> drones done (the drone is the
+    key's; a payload naming another is ignored)."""
     item = bus.get(timeout_s)
     while item is not None:
         try:
             msg = decode(item.payload, expect=TelemetryMsg)
         except MessageError:
             msg = None
-        if isinstance(msg, TelemetryMsg):
+        if isinstance(msg, TelemetryMsg) and keys.drone_of(item.key) == msg.drone:
             done.setdefault(msg.frame, set()).add(msg.drone)
         item = bus.get(0.0)
 

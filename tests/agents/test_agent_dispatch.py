@@ -5,13 +5,31 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.agent import REALTIME_POSES_WAIT, REALTIME_PVO_WAIT, Agent, load_solver
+from agents.agent import REALTIME_POSES_WAIT, REALTIME_PVO_WAIT, Agent
 from agents.pacing import STRIDE_START
 from swarm_runtime.net.metering import Meter
 from swarm_runtime.net.transport import Inbound
 from swarm_runtime.scenario import load_scenario
 from swarm_runtime.wire import PvoMsg, SensorsMsg, decode, encode, keys
 from swarm_runtime.wire.keys import Topic
+
+
+class _Clock:
+    """A monotonic clock that advances 1 ms per reading: each step of a frame takes that
+    long however loaded the machine running the tests is (the lateness these tests give
+    is the ``late_s`` they subtract from the sensors' arrival)."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        self.now += 1e-3
+        return self.now
+
+
+@pytest.fixture(autouse=True)
+def _steady_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("agents.agent.time.monotonic", _Clock())
 
 
 class _Bus:
@@ -99,7 +117,6 @@ def test_a_pgo_predicted_to_end_past_the_period_is_skipped_and_the_prediction_de
 
 
 def test_a_late_frame_widens_the_stride_and_pgos_in_time_narrow_it() -> None:
-    load_solver()  # as join() does: the first PGO must not pay scipy's import (0.25-1.5 s)
     sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime"])
     agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
     assert agent.pacer.stride == STRIDE_START

@@ -36,6 +36,7 @@ from swarm_runtime.wire import (
     kind_code,
 )
 from swarm_runtime.wire import quantization as qz
+from swarm_runtime.wire.fields import BoundsError
 
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 ROUND_TRIP = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -236,10 +237,33 @@ def test_message_error_is_a_swarm_error() -> None:
 
 
 _ids = st.lists(st.integers(0, MAX_DRONES - 1), max_size=8)
-_f32s = st.floats(-1e6, 1e6, width=32)
-_f64s = st.floats(-1e9, 1e9, allow_nan=False, allow_infinity=False)
 _frame = st.integers(0, 2**31)
 _drone = st.integers(0, MAX_DRONES - 1)
+
+
+def _within(lo: float, hi: float, width: int = 64) -> st.SearchStrategy[float]:
+    """Floats inside a field's physical bounds (the valid messages)."""
+    return st.floats(lo, hi, width=width)  # type: ignore[arg-type]
+
+
+_pos32, _pos64 = _within(-4096.0, 4096.0, 32), _within(-4096.0, 4096.0)
+_rad32, _rad64 = _within(-3.0, 3.0, 32), _within(-3.0, 3.0)
+_step32, _step64 = _within(-64.0, 64.0, 32), _within(-64.0, 64.0)
+_var32 = _within(0.0, 65536.0, 32)
+_range32 = _within(0.0, 512.0, 32)
+_unit32 = _within(-1.0, 1.0, 32)
+_time64 = _within(0.0, 1e6)
+
+
+def _increment(
+    draw: st.DrawFn, rot: st.SearchStrategy[float], step: st.SearchStrategy[float]
+) -> np.ndarray:
+    return np.concatenate(
+        [
+            draw(hnp.arrays(np.float64, 3, elements=rot)),
+            draw(hnp.arrays(np.float64, 3, elements=step)),
+        ]
+    )
 
 
 @st.composite
@@ -250,12 +274,12 @@ def _messages(draw: st.DrawFn) -> Message:
         d = draw(st.integers(0, 10))
         return SensorsMsg(
             draw(_frame),
-            draw(_f64s),
+            draw(_time64),
             draw(_drone),
-            draw(hnp.arrays(np.float64, 6, elements=_f64s)),
+            _increment(draw, _rad64, _step64),
             ids,
-            draw(hnp.arrays(np.float64, ids.size, elements=_f32s)),
-            draw(hnp.arrays(np.float64, (d, 3), elements=_f32s)),
+            draw(hnp.arrays(np.float64, ids.size, elements=_range32)),
+            draw(hnp.arrays(np.float64, (d, 3), elements=_unit32)),
         )
     if kind == "truth":
         n = draw(st.integers(1, 6))
@@ -263,19 +287,18 @@ def _messages(draw: st.DrawFn) -> Message:
             np.array(draw(st.lists(st.integers(-1, n - 1), max_size=5)), dtype=np.int64)
             for _ in range(n)
         )
-        return TruthMsg(
-            draw(_frame), draw(_f64s), draw(hnp.arrays(np.float64, (n, 6), elements=_f64s)), labels
-        )
+        poses = np.stack([_increment(draw, _rad64, _pos64) for _ in range(n)])
+        return TruthMsg(draw(_frame), draw(_time64), poses, labels)
     if kind == "pvo":
-        return PvoMsg(draw(_frame), draw(_drone), draw(hnp.arrays(np.float64, 6, elements=_f32s)))
+        return PvoMsg(draw(_frame), draw(_drone), _increment(draw, _rad32, _step32))
     if kind == "poses":
         ids = np.array(draw(_ids), dtype=np.int64)
         return PosesMsg(
             draw(_frame),
             draw(_drone),
             ids,
-            draw(hnp.arrays(np.float64, (ids.size, 3), elements=_f32s)),
-            draw(hnp.arrays(np.float64, ids.size, elements=_f32s)),
+            draw(hnp.arrays(np.float64, (ids.size, 3), elements=_pos32)),
+            draw(hnp.arrays(np.float64, ids.size, elements=_var32)),
         )
     if kind == "telemetry":
         n = draw(st.integers(0, 6))
@@ -289,10 +312,10 @@ def _messages(draw: st.DrawFn) -> Message:
         return TelemetryMsg(
             draw(_frame),
             draw(_drone),
-            draw(hnp.arrays(np.float64, (n, 3), elements=_f64s)),
-            draw(hnp.arrays(np.float64, n, elements=_f32s)),
+            draw(hnp.arrays(np.float64, (n, 3), elements=_pos64)),
+            draw(hnp.arrays(np.float64, n, elements=_var32)),
             draw(hnp.arrays(np.int64, n, elements=st.integers(-1, MAX_DETECTIONS - 1))),
-            draw(_f64s),
+            draw(_within(0.0, 1e6)),
             comm,
             draw(st.integers(0, 2**40)),
             draw(st.integers(0, 2**40)),
@@ -376,8 +399,8 @@ def test_wrong_kind(kind: Any) -> None:
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda s: type(s).__name__)
 def test_wrong_field_counts(msg: Message, encoding: WireEncoding) -> None:
     f = _fields(msg, encoding)
-    # one field short is the telemetry of agents before pgo_skipped, still accepted
-    short = f[:-2] if isinstance(msg, TelemetryMsg) else f[:-1]
+    # telemetry of older agents had 14 fields (before pgo_skipped), still accepted
+    short = f[:13] if isinstance(msg, TelemetryMsg) else f[:-1]
     for bad in (short, [*f, 0], f[:2]):
         with pytest.raises(MessageError, match="fields, expected"):
             decode(_pack(bad))
@@ -563,25 +586,34 @@ def test_compact_step_grows_with_the_largest_length_instead_of_saturating() -> N
 
 
 def test_compact_saturation_rules() -> None:
-    far = PosesMsg(
+    """The compact encoder never fails on a large value: it saturates. What saturates
+    beyond a field's physical bound is then rejected by the receiver (BoundsError)."""
+    big = PosesMsg(
         frame=1,
         drone=0,
         ids=np.array([1, 2, 3]),
-        t=np.array([[5e6, 0.0, 0.0], [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]]),
+        t=np.array([[4000.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.0, 0.0, 0.0]]),
         var=np.array([0.0, 1e9, 1.0]),
         observed=np.array([True, True, True]),
-        ranges_m=np.array([np.nan, np.inf, 1e9]),
+        ranges_m=np.array([np.nan, np.inf, 600.0]),
     )
-    out = decode(encode(far, COMPACT))
+    out = decode(encode(big, COMPACT))
     assert isinstance(out, PosesMsg)
-    step = qz.length_step_m(qz.MAX_STEP_EXP)
-    assert out.t[0, 0] == pytest.approx(qz.POSITION_MAX * step)  # 67 km: the largest
-    np.testing.assert_allclose(out.var, [2.0**-16, 2.0**15.875, 1.0])
-    np.testing.assert_allclose(out.ranges_m, [-1.0, -1.0, qz.RANGE_MAX * step])
-    pvo = decode(encode(PvoMsg(1, 0, np.array([1e6, -1e6, 0.0, 0.1, 0.0, 0.0])), COMPACT))
-    assert isinstance(pvo, PvoMsg)
-    np.testing.assert_allclose(pvo.pvo[:3], [65504.0, -65504.0, 0.0])
-    assert pvo.pvo[3] == pytest.approx(0.1, rel=2**-11)
+    assert out.t[0, 0] == pytest.approx(4000.0, abs=qz.length_step_m(qz.MAX_STEP_EXP))
+    np.testing.assert_allclose(out.var, [2.0**-16, 2.0**15.875, 1.0])  # log2 codes saturate
+    assert out.ranges_m[0] == out.ranges_m[1] == -1.0  # no code for nan and inf: "none"
+    far = PosesMsg(
+        1, 0, np.array([1]), np.array([[5e6, 0.0, 0.0]]), np.array([1.0]), np.array([True])
+    )
+    far_enc = msgpack.unpackb(encode(far, COMPACT), raw=False)
+    step = qz.length_step_m(far_enc[6])
+    assert step == qz.length_step_m(qz.MAX_STEP_EXP)  # saturated: the largest step, 67 km
+    with pytest.raises(BoundsError, match="t holds values outside"):
+        decode(encode(far, COMPACT))
+    with pytest.raises(BoundsError, match="pvo holds values outside"):  # float16: 65504
+        decode(encode(PvoMsg(1, 0, np.array([1e6, -1e6, 0.0, 0.1, 0.0, 0.0])), COMPACT))
+    pvo = decode(encode(PvoMsg(1, 0, np.array([0.5, -0.5, 0.0, 0.1, 0.0, 0.0])), COMPACT))
+    assert isinstance(pvo, PvoMsg) and pvo.pvo[3] == pytest.approx(0.1, rel=2**-11)
 
 
 def test_compact_state_keeps_yaw_positions_and_variances() -> None:
@@ -777,5 +809,5 @@ def test_telemetry_of_older_agents_without_pgo_skipped_decodes() -> None:
     fields = msgpack.unpackb(encode(tel), raw=False)
     old = decode(msgpack.packb(fields[:14]))
     assert isinstance(old, TelemetryMsg) and old.deadline_misses == 4 and old.pgo_skipped == 0
-    with pytest.raises(MessageError, match="expected 15"):
+    with pytest.raises(MessageError, match=r"expected 20 \(14 from older writers\)"):
         decode(msgpack.packb(fields[:13]))
