@@ -4,13 +4,13 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint clean bytecode
+.PHONY: demo test lint clean bytecode chromium
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	# CPU build of torch pinned here (a loose torch requirement pulls a multi-GB CUDA build)
 	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[dev,evo]'
+	$(BIN)/pip install --quiet -e '.[dev,evo,view]'
 	touch $(STAMP)
 
 # Our modules' bytecode, as `pip install` (non-editable) writes it: the editable install
@@ -23,7 +23,14 @@ bytecode: $(STAMP)
 demo: bytecode
 	$(BIN)/swarm run scenarios/demo.yaml
 
-test: bytecode
+# Headless Chromium for the live view's screenshot test (tests/swarm_runtime/view): apt-get
+# installs Debian's chromium when it is missing and we are root with apt-get (CI); elsewhere
+# nothing is installed and that one test skips, saying why.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || [ "$$(id -u)" != 0 ] || ! command -v apt-get >/dev/null \
+		|| { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
+
+test: bytecode chromium
 	$(BIN)/ruff check swarm_runtime agents estimator tests benchmarks
 	$(BIN)/ruff format --check swarm_runtime agents estimator tests benchmarks
 	$(BIN)/mypy
