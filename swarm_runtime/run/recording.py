@@ -6,7 +6,9 @@ encoding ``msgpack``: every message is the exact wire payload that
 :func:`swarm_runtime.wire.encode` produced. One schema per message kind, schema
 encoding ``swarm-fields+json``: a short JSON description of the decoded fields (shape,
 unit, frame). The resolved scenario is the attachment ``scenario.yaml``; run facts are the
-metadata record ``swarm.run``. docs/recording.md has the whole layout.
+metadata record ``swarm.run``. docs/recording.md has the whole layout. Beside the wire
+channels, the Foxglove channels (``/foxglove/...``, protobuf, Foxglove's well-known schemas:
+:mod:`swarm_runtime.view.foxglove`) show the scene in Foxglove; :func:`read_recording` skips them.
 
 Times: ``log_time`` is the simulated time of the message's frame, frame / rate_hz [ns];
 ``publish_time`` is the wall clock when the recorder got it [ns since the Unix epoch].
@@ -95,6 +97,17 @@ def schema_json(kind: type) -> bytes:
     return json.dumps(doc, separators=(",", ":")).encode()
 
 
+def _foxglove_channels(writer: Writer, scenario: Scenario, run_id: str) -> Any:
+    """The Foxglove channels beside the wire ones (swarm_runtime/view/foxglove.py), or
+    None without the ``view`` extra (foxglove-schemas-protobuf)."""
+    try:
+        from swarm_runtime.view.foxglove import FoxgloveChannels
+    except ImportError as err:
+        log.warning("recording without Foxglove channels (%s); pip install -e '.[view]'", err)
+        return None
+    return FoxgloveChannels(writer, scenario, run_id)
+
+
 class McapRecorder:
     """Writes one ``recording.mcap``; feed it wire payloads in arrival order."""
 
@@ -125,6 +138,7 @@ class McapRecorder:
         self._channels: dict[str, int] = {}
         self._sequence: Counter[int] = Counter()
         self._frame = -1
+        self._foxglove = _foxglove_channels(self._writer, scenario, run_id)
 
     def write(self, key: str, payload: bytes, msg: wire.Message) -> None:
         """Record ``payload`` (the wire bytes of ``msg``) on channel ``key``.
@@ -140,13 +154,16 @@ class McapRecorder:
             self._frame = msg.frame
         channel = self._channel(key, type(msg))
         self._sequence[channel] += 1
+        log_time, publish_time = round(msg.frame * self._ns_per_frame), time.time_ns()
         self._writer.add_message(
             channel_id=channel,
-            log_time=round(msg.frame * self._ns_per_frame),
+            log_time=log_time,
             data=payload,
-            publish_time=time.time_ns(),
+            publish_time=publish_time,
             sequence=self._sequence[channel],
         )
+        if self._foxglove is not None:
+            self._foxglove.write(msg, log_time, publish_time)
 
     def _channel(self, key: str, kind: type) -> int:
         channel = self._channels.get(key)

@@ -64,9 +64,13 @@ def test_mcap_reader_lists_channels_schemas_and_the_scenario(recorded: Path) -> 
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
-        topics = {c.topic for c in summary.channels.values()}
-        assert topics == _expected_topics(5)
-        assert {c.message_encoding for c in summary.channels.values()} == {MESSAGE_ENCODING}
+        # the wire channels; the Foxglove ones (protobuf) are tests/swarm_runtime/view's
+        wire = [c for c in summary.channels.values() if c.message_encoding == MESSAGE_ENCODING]
+        assert {c.topic for c in wire} == _expected_topics(5)
+        assert {c.message_encoding for c in summary.channels.values()} == {
+            MESSAGE_ENCODING,
+            "protobuf",
+        }
         by_topic = {c.topic: c.id for c in summary.channels.values()}
         counts = summary.statistics.channel_message_counts
         assert counts[by_topic[keys.truth("offline")]] == FRAMES
@@ -75,7 +79,7 @@ def test_mcap_reader_lists_channels_schemas_and_the_scenario(recorded: Path) -> 
         # states staggered, drone i's after frames i, i + 10, ...: drone 3's after frame 3
         assert counts[by_topic[keys.swarm("offline", 3, Topic.STATE)]] == 1
         assert len(summary.chunk_indexes) == FRAMES  # one chunk per frame
-        for schema in summary.schemas.values():
+        for schema in (s for s in summary.schemas.values() if s.encoding != "protobuf"):
             assert schema.encoding == SCHEMA_ENCODING
             doc = json.loads(schema.data)
             assert schema.name == f"swarm.{doc['kind']}" and doc["fields"]
@@ -89,6 +93,8 @@ def test_every_payload_decodes_to_its_schema_kind(recorded: Path) -> None:
     seen = 0
     with (recorded / RECORDING_NAME).open("rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():
+            if channel.message_encoding != MESSAGE_ENCODING:
+                continue  # a Foxglove channel (tests/swarm_runtime/view/test_foxglove.py)
             msg = decode(message.data)
             assert schema is not None and schema.name == f"swarm.{type(msg).__name__}"
             assert message.log_time == round(msg.frame * 1e8)  # frame / 10 Hz [ns]
