@@ -9,6 +9,8 @@
     swarm report RUN_DIR
     swarm feed RECORDING --connect tcp/HOST:PORT --run-id RUN
     swarm bench paper [--out DIR] [--seeds N] [--quick] [--jobs N]
+    swarm view RECORDING.mcap | --connect tcp/HOST:PORT --run-id RUN   (docs/view.md)
+    swarm bridge ros2 --connect tcp/HOST:PORT --run-id RUN
 
 Exit status: 0 success, 1 run failed, 2 bad input (scenario, arguments, run directory),
 3 network or launch failure, 130 interrupted. Errors are one clear message, no traceback.
@@ -35,7 +37,7 @@ from swarm_runtime.run.recording import RecordingError  # noqa: E402
 
 def build_parser() -> argparse.ArgumentParser:
     from swarm_runtime.bench.cli import add_parser as add_bench_command
-    from swarm_runtime.cli import nodes, runs
+    from swarm_runtime.cli import nodes, runs, view
     from swarm_runtime.training.cli import add_parser as add_train_command
 
     p = argparse.ArgumentParser(prog="swarm", description="decentralized swarm localization")
@@ -44,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     runs.add_parsers(sub)
     nodes.add_parsers(sub)
     nodes.add_certs_parser(sub)
+    view.add_parsers(sub)
     add_train_command(sub)
     add_bench_command(sub)
     return p

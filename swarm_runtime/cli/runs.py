@@ -93,6 +93,14 @@ def execute(sc: Scenario, run_dir: Path, go: Callable[[OnProgress], RunResult]) 
 
 def cmd_run(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario, _overrides(args))
+    if args.view:  # the live view joins the launcher's router: fix its run id and port now
+        from swarm_runtime.view.child import view_overrides
+
+        if args.offline:
+            print("error: --view needs the networked run; with --offline use --record and "
+                  "then swarm view RUN_DIR/recording.mcap", file=sys.stderr)  # fmt: skip
+            return 2
+        sc = load_scenario(args.scenario, _overrides(args) + view_overrides(sc))
     run_dir = Path(args.out) if args.out else default_run_dir(sc.name)
     if not fresh_run_dir(run_dir, args.force):
         return 2
@@ -108,6 +116,12 @@ def cmd_run(args: argparse.Namespace) -> int:
             )
         from swarm_runtime.run.launch import run_swarm
 
+        if args.view:
+            from swarm_runtime.view.child import viewer_child
+
+            with viewer_child(sc, scenario_file, run_dir / "logs", args.view_port) as (_, url):
+                print(f"live view: {url}", flush=True)
+                return run_swarm(sc, scenario_file, run_dir, on_progress, record=args.record)
         return run_swarm(sc, scenario_file, run_dir, on_progress=on_progress, record=args.record)
 
     return execute(sc, run_dir, go)
@@ -168,6 +182,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="run every agent in this process without Zenoh (same code, lockstep)",
     )
     r.add_argument("--record", action="store_true", help="also write recording.mcap")
+    r.add_argument("--view", action="store_true", help="live 3D view in the browser (docs/view.md)")
+    r.add_argument("--view-port", type=int, default=9090, help="port of --view's web page")
     r.set_defaults(func=cmd_run)
 
     rp = sub.add_parser("replay", help="re-estimate a recording.mcap with fresh agents")
