@@ -47,16 +47,8 @@ from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.writer import Writer
 
 from swarm_runtime.scenario import Scenario
+from swarm_runtime.view import style
 from swarm_runtime.view.scene import Match, ObserverView, observer_view, quat_xyzw
-from swarm_runtime.view.style import (
-    DRONE_RADIUS_M,
-    MATCH_RGB,
-    MAX_SIGMA_DRAWN_M,
-    RANGE_RGBA,
-    TREE_RGB,
-    TRUTH_RGB,
-    observer_rgb,
-)
 from swarm_runtime.wire import Message, SensorsMsg, TelemetryMsg, TruthMsg
 from swarm_runtime.world import World
 
@@ -122,7 +114,7 @@ def trees_update(obstacles: np.ndarray, stamp: Timestamp) -> SceneUpdate:
         size = Vector3(x=2 * r, y=2 * r, z=h)
         entity.cylinders.append(
             CylinderPrimitive(
-                pose=pose, size=size, bottom_scale=1, top_scale=1, color=_colour(TREE_RGB)
+                pose=pose, size=size, bottom_scale=1, top_scale=1, color=_colour(style.TREE_RGB)
             )
         )
     return SceneUpdate(entities=[entity])
@@ -148,9 +140,10 @@ def transforms(truth: TruthMsg, stamp: Timestamp) -> FrameTransforms:
 def drones_update(truth: TruthMsg, stamp: Timestamp) -> SceneUpdate:
     """The true drones as orange spheres labelled with their ids [m; W]."""
     entity = SceneEntity(timestamp=stamp, frame_id=WORLD_FRAME, id="drones")
-    size = Vector3(x=2 * DRONE_RADIUS_M, y=2 * DRONE_RADIUS_M, z=2 * DRONE_RADIUS_M)
+    d = 2 * style.DRONE_RADIUS_M
+    size, colour = Vector3(x=d, y=d, z=d), _colour(style.TRUTH_RGB)
     for i, p in enumerate(truth.poses_w[:, 3:]):
-        entity.spheres.append(SpherePrimitive(pose=_pose(p), size=size, color=_colour(TRUTH_RGB)))
+        entity.spheres.append(SpherePrimitive(pose=_pose(p), size=size, color=colour))
         label = _pose(p + (0.0, 0.0, 0.6))
         entity.texts.append(
             TextPrimitive(pose=label, billboard=True, font_size=14, scale_invariant=True,
@@ -178,18 +171,18 @@ def _lines(segments: np.ndarray, colour: Color, thickness: float) -> LinePrimiti
 def observer_update(view: ObserverView, stamp: Timestamp) -> SceneUpdate:
     """Observer i's 1-sigma spheres, detection rays and UWB ranges [m; W]."""
     entity = SceneEntity(timestamp=stamp, frame_id=WORLD_FRAME, id=f"observer_{view.drone}")
-    colour = _colour(observer_rgb(view.drone), 0.35)
+    colour = _colour(style.observer_rgb(view.drone), 0.35)
     for centre, sigma in zip(view.estimates_w, view.sigma_m, strict=True):
-        d = 2 * min(float(sigma), MAX_SIGMA_DRAWN_M)
+        d = 2 * min(float(sigma), style.MAX_SIGMA_DRAWN_M)
         entity.spheres.append(
             SpherePrimitive(pose=_pose(centre), size=Vector3(x=d, y=d, z=d), color=colour)
         )
     for match in Match:  # one line list per kind of ray: unmatched, correct, wrong
         rays = view.rays_w[view.ray_match == match]
         if rays.shape[0]:
-            entity.lines.append(_lines(rays, _colour(MATCH_RGB[match]), 0.03))
+            entity.lines.append(_lines(rays, _colour(style.MATCH_RGB[match]), 0.03))
     if view.ranges_w.shape[0]:
-        entity.lines.append(_lines(view.ranges_w, _colour(RANGE_RGBA), 0.015))
+        entity.lines.append(_lines(view.ranges_w, _colour(style.RANGE_RGBA), 0.015))
     return SceneUpdate(entities=[entity])
 
 
