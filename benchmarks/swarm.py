@@ -86,7 +86,7 @@ def scenario(
 class ProcSample:
     """One process at one instant: CPU time [s] and peak resident set [MiB]."""
 
-    role: str  # "agent-<i>", "world" or "launcher"
+    role: str  # "agent-<i>", "world", "view" or "launcher"
     cpu_s: float
     peak_rss_mib: float
 
@@ -112,6 +112,8 @@ def _role(pid: int) -> str | None:
         return None
     if "agents" in args and "--id" in args:
         return f"agent-{args[args.index('--id') + 1]}"
+    if "view" in args:  # swarm run --view's viewer (benchmarks/view.py)
+        return "view"
     return "world" if "world" in args else None
 
 
@@ -212,9 +214,11 @@ def run(
     workdir: Path,
     rate_hz: float = RATE_HZ,
     overrides: tuple[str, ...] = (),
+    extra: tuple[str, ...] = (),
 ) -> Result:
     """One realtime ``swarm run`` of ``n`` drones, observed from outside; ``overrides``
-    are ``key=value`` scenario settings, as ``swarm run --set`` takes them."""
+    are ``key=value`` scenario settings, as ``swarm run --set`` takes them; ``extra``
+    more ``swarm run`` arguments (benchmarks/view.py: ``--view``)."""
     run_id, endpoint = f"bench{n}", f"tcp/127.0.0.1:{free_tcp_port()}"
     scn = workdir / f"swarm-{n}.yaml"
     raw = scenario(n, duration_s, run_id, endpoint, rate_hz)
@@ -227,6 +231,7 @@ def run(
     run_dir = workdir / f"run-{n}"
     frames = int(round(duration_s * rate_hz))
     argv = [sys.executable, "-m", "swarm_runtime.cli", "run", str(scn), "--out", str(run_dir)]
+    argv += list(extra)
     with (workdir / f"launcher-{n}.log").open("wb") as log:
         proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)
         try:

@@ -107,3 +107,13 @@ def test_startup_benchmark_quick_starts_agents() -> None:
     line = next(x.split() for x in out.splitlines() if x.split() and x.split()[0] == "learned")
     starts, ready, p90, rss_ready, rss = int(line[1]), *map(float, line[2:6])
     assert starts == 2 and 0 < ready <= p90 and 10 < rss_ready <= rss
+
+
+@pytest.mark.slow
+@pytest.mark.multiprocess
+def test_view_benchmark_quick_alternates_runs_and_prints_the_overhead() -> None:
+    out = _run(["benchmarks/view.py", "--quick"])
+    rows = [x.split() for x in out.splitlines() if x.split() and x.split()[0].isdigit()]
+    assert [r[1] for r in rows] == ["no", "yes"]
+    assert all(float(r[2]) > 0 for r in rows) and float(rows[1][4]) > 0  # agents, viewer CPU
+    assert "overhead" in out.splitlines()[-1]
