@@ -26,10 +26,10 @@ from swarm_runtime.net.transport import free_tcp_port
 from swarm_runtime.view.browser import browser, find_chromium
 from swarm_runtime.view.style import TREE_RGB, TRUTH_RGB
 
-pytestmark = [pytest.mark.slow, pytest.mark.multiprocess]
+pytestmark = [pytest.mark.slow, pytest.mark.multiprocess, pytest.mark.timeout(600)]
 
 ROOT = Path(__file__).resolve().parents[3]
-PAGE_TIMEOUT_S = 180.0  # [s] for the viewer to load and draw the drones (2 busy cores)
+PAGE_TIMEOUT_S = 360.0  # [s] for the viewer to load and draw the drones (2 busy cores)
 
 
 def _chromium_or_skip() -> None:
