@@ -27,9 +27,10 @@ RUN pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu
 
 WORKDIR /app
 COPY . /app
-# The package itself, runtime dependencies only. The dev and evo extras, which the Makefile
-# also installs, are test tooling (evo cross-checks our RPE in the TUM export test).
-RUN pip install /app
+# The package itself and its view extra (swarm view, the Foxglove channels of --record, swarm
+# bridge ros2: docs/view.md). The dev and evo extras, which the Makefile also installs, are
+# test tooling (evo cross-checks our RPE in the TUM export test).
+RUN pip install "/app[view]"
 
 # Unprivileged runtime user. /app and /opt/venv stay root-owned (read-only to it);
 # /app/runs is writable for `swarm run` inside the container.
