@@ -9,6 +9,8 @@
     swarm report RUN_DIR
     swarm feed RECORDING --connect tcp/HOST:PORT --run-id RUN
     swarm record SCENARIO --connect tcp/HOST:PORT --run-id RUN --out DIR
+    swarm view RECORDING.mcap | --connect tcp/HOST:PORT --run-id RUN   (docs/view.md)
+    swarm bridge ros2 --connect tcp/HOST:PORT --run-id RUN
     swarm router | monitor | certs | train | bench ...
 
 Exit status (swarm_runtime.run.result.ExitCode): 0 every agent finished every frame;
@@ -39,7 +41,7 @@ from swarm_runtime.run.result import ExitCode  # noqa: E402
 
 def build_parser() -> argparse.ArgumentParser:
     from swarm_runtime.bench.cli import add_parser as add_bench_command
-    from swarm_runtime.cli import nodes, runs
+    from swarm_runtime.cli import nodes, runs, view
     from swarm_runtime.training.cli import add_parser as add_train_command
 
     p = argparse.ArgumentParser(prog="swarm", description="decentralized swarm localization")
@@ -48,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     runs.add_parsers(sub)
     nodes.add_parsers(sub)
     nodes.add_certs_parser(sub)
+    view.add_parsers(sub)
     add_train_command(sub)
     add_bench_command(sub)
     return p
