@@ -65,9 +65,36 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
         return port
 
 
+_ZENOH_LEVELS = {
+    logging.DEBUG: "debug",
+    logging.INFO: "info",
+    logging.WARNING: "warn",
+    logging.ERROR: "error",
+}
+_zenoh_log = threading.Lock()
+_zenoh_log_on = False
+
+
+def init_zenoh_log() -> None:
+    """Let Zenoh log (once per process): at ``RUST_LOG`` if set, else at the level of
+    this process's root logger (``--log-level``). Without it a router never says why it
+    refused a connection (a TLS UnknownIssuer, a peer without a certificate). Zenoh
+    writes to standard error through its own logger."""
+    global _zenoh_log_on
+    with _zenoh_log:
+        if _zenoh_log_on:
+            return
+        level = logging.getLogger().getEffectiveLevel()
+        name = next((v for k, v in sorted(_ZENOH_LEVELS.items()) if level <= k), "error")
+        zenoh.init_log_from_env_or(name)
+        _zenoh_log_on = True
+
+
 @contextmanager
 def open_session(config: SessionConfig) -> Iterator[zenoh.Session]:
-    """Open a Zenoh session and close it on exit, whatever happens."""
+    """Open a Zenoh session (its log on, :func:`init_zenoh_log`) and close it on exit,
+    whatever happens."""
+    init_zenoh_log()
     try:
         session = zenoh.open(config.to_zenoh())
     except Exception as err:  # zenoh raises ZError with the reason in its text
