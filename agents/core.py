@@ -207,9 +207,6 @@ class AgentCore:
 
     def _from_neighbour(self, key: str, msg: PvoMsg | PosesMsg | StateMsg, nbytes: int) -> None:
         topic = _AGENT_TOPIC[type(msg)]
-        if self.trust.quarantined(msg.drone, max(self.frame, 0)):
-            self.counters.quarantined += 1
-            return
         if not isinstance(msg, StateMsg):
             if msg.frame > self.frame + FUTURE_FRAMES and self.frame >= 0:
                 self.reject(key, f"frame {msg.frame}, this agent is at {self.frame}", True)
@@ -220,8 +217,12 @@ class AgentCore:
             if msg.frame < self.frame:
                 self.counters.late += 1
                 return
-            # arrived, even if the injected loss drops it: nobody waits for a lost message
+            # arrived, even if the injected loss drops it or its sender is quarantined:
+            # nobody waits for a message that is not taken
             self._arrived.setdefault((topic, msg.frame), set()).add(msg.drone)
+        if self.trust.quarantined(msg.drone, max(self.frame, 0)):
+            self.counters.quarantined += 1
+            return
         if self.loss.dropped(msg.drone, self.drone, topic, msg.frame):
             self.counters.dropped += 1
             return

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from swarm_runtime.cli.runs import _overrides, scenario_args
-from swarm_runtime.errors import LaunchError
+from swarm_runtime.errors import LaunchError, SecurityError
 from swarm_runtime.scenario import load_scenario
 
 if TYPE_CHECKING:
@@ -57,6 +57,11 @@ def cmd_router(args: argparse.Namespace) -> int:
     if args.acl_run is not None:
         from swarm_runtime.net.security import access_control
 
+        if not args.tls_dir:
+            raise SecurityError(
+                "--acl-run needs --tls-dir: the ACL matches the certificate names of the "
+                "connecting processes, so without TLS it would refuse every one of them"
+            )
         options = dict(conf.options)
         options["access_control"] = access_control(args.acl_run, args.acl_drones)
         conf = SessionConfig(conf.mode, conf.listen, conf.connect, options)
@@ -78,6 +83,11 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     from swarm_runtime.net.transport import Bus, open_session
     from swarm_runtime.run.monitor import Monitor
 
+    if args.tls_dir and args.run_id == "*":
+        raise SecurityError(
+            "with --tls-dir, give the run's --run-id: the router's ACL lets the monitor "
+            "read that run's keys only, and a watch on every run would see nothing"
+        )
     with open_session(session_config(args, "client")) as zs:
         bus = Bus(zs)
         try:

@@ -79,7 +79,7 @@ def init_zenoh_log() -> None:
     """Let Zenoh log (once per process): at ``RUST_LOG`` if set, else at the level of
     this process's root logger (``--log-level``). Without it a router never says why it
     refused a connection (a TLS UnknownIssuer, a peer without a certificate). Zenoh
-    writes to standard error through its own logger."""
+    writes its log to standard output."""
     global _zenoh_log_on
     with _zenoh_log:
         if _zenoh_log_on:

@@ -12,9 +12,33 @@ from pydantic import ValidationError
 from swarm_runtime.errors import ScenarioError
 from swarm_runtime.scenario.model import Scenario
 
+MAX_FILE_BYTES = 1 << 20  # a scenario file is a page of YAML, not a data set
+MAX_PROBLEMS = 10  # an error lists at most this many problems ...
+MAX_SHOWN = 80  # ... and shows at most this many characters of a wrong value
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader without aliases (``*name``): a scenario needs none, and a few
+    hundred bytes of nested aliases expand into gigabytes (a "billion laughs")."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            mark = self.peek_event().start_mark
+            raise yaml.YAMLError(
+                f"line {mark.line + 1}: YAML aliases (*name) are not supported in scenario "
+                "files; write the value out"
+            )
+        return super().compose_node(parent, index)
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= MAX_SHOWN else text[: MAX_SHOWN - 3] + "..."
+
 
 def _format_validation(path: str, err: ValidationError) -> str:
-    """One line for one problem; a summary line and one line per problem otherwise."""
+    """One line for one problem; a summary line and one line per problem otherwise (at
+    most MAX_PROBLEMS, each value shortened)."""
     items = []
     for e in err.errors():
         loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
@@ -22,18 +46,19 @@ def _format_validation(path: str, err: ValidationError) -> str:
         if e["type"] == "extra_forbidden":
             msg = "unknown key (check the spelling; see docs/scenarios.md for the schema)"
         got = e.get("input")
-        got_s = "" if e["type"] == "missing" or isinstance(got, dict) else f" (got {got!r})"
+        got_s = "" if e["type"] == "missing" or isinstance(got, dict) else f" (got {_shown(got)})"
         items.append(f"{loc}: {msg}{got_s}")
     if len(items) == 1:
         return f"{path}: invalid scenario: {items[0]}"
     lines = [f"{path}: invalid scenario ({len(items)} problems)"]
-    return "\n".join(lines + [f"  - {item}" for item in items])
+    more = [f"  ... and {len(items) - MAX_PROBLEMS} more"] if len(items) > MAX_PROBLEMS else []
+    return "\n".join(lines + [f"  - {item}" for item in items[:MAX_PROBLEMS]] + more)
 
 
 def parse_scalar(text: str) -> Any:
     """Parse a ``--set`` value as YAML (``7`` -> int, ``0.3`` -> float, ``[1, 2]`` -> list)."""
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_Loader)  # noqa: S506
     except yaml.YAMLError:
         return text
 
@@ -73,7 +98,9 @@ def read_scenario_yaml(path: str | Path) -> dict[str, Any]:
     if not p.is_file():
         raise ScenarioError(f"{p}: no such scenario file (give a path to a .yaml file)")
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        if p.stat().st_size > MAX_FILE_BYTES:
+            raise ScenarioError(f"{p}: {p.stat().st_size} bytes; a scenario file is at most 1 MiB")
+        data = yaml.load(p.read_text(encoding="utf-8"), Loader=_Loader)  # noqa: S506
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, PlainSerializer, PlainValidator, WithJsonSchema, model_validator
 
 from estimator.matching import MatcherSpec, parse_matcher_spec
-from swarm_runtime.scenario.base import Model, PositiveFloat
+from swarm_runtime.scenario.base import Model
 from swarm_runtime.scenario.faults import FaultsConfig
 from swarm_runtime.scenario.flight import (
     FormationConfig,
@@ -36,6 +36,11 @@ Matcher = Annotated[
 ]
 
 
+MAX_DURATION_S = 3600.0  # [s] one scenario is at most an hour of flight
+MAX_FRAMES = 100_000  # frames of one run (duration x rate)
+MAX_MEMORY_BYTES = 4 << 30  # what a run's per-frame tables may take (memory_estimate)
+
+
 class Scenario(Model):
     """One swarm run: world, formation, sensors, estimator, network and faults.
 
@@ -46,7 +51,7 @@ class Scenario(Model):
     name: str = Field(default="scenario", pattern=r"^[A-Za-z0-9_.-]+$")
     description: str = ""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
-    duration_s: PositiveFloat = 20.0
+    duration_s: Annotated[float, Field(gt=0.0, le=MAX_DURATION_S)] = 20.0
     rate_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 10.0
     mode: Literal["lockstep", "realtime"] = "lockstep"
     matcher: Matcher = parse_matcher_spec("simple@0.99")
@@ -72,7 +77,25 @@ class Scenario(Model):
             raise ValueError(f"faults name drones {bad}, but the formation has drones 0..{n - 1}")
         if self.takeoff and len(self.takeoff) != n:
             raise ValueError(f"takeoff has {len(self.takeoff)} poses; give one per drone ({n})")
+        if self.n_frames > MAX_FRAMES:
+            raise ValueError(
+                f"duration_s x rate_hz is {self.n_frames} frames, more than {MAX_FRAMES}: "
+                "shorten duration_s or lower rate_hz"
+            )
+        if self.memory_estimate() > MAX_MEMORY_BYTES:
+            raise ValueError(
+                f"{n} drones over {self.n_frames} frames need about "
+                f"{self.memory_estimate() / 2**30:.1f} GiB of per-frame tables (the world's "
+                f"poses, the recorder's truth), more than {MAX_MEMORY_BYTES >> 30} GiB: "
+                "shorten duration_s, lower rate_hz or fly fewer drones"
+            )
         return self
+
+    def memory_estimate(self) -> int:
+        """Bytes of the run's per-frame tables: the simulator's poses (F x N 4 x 4) and
+        the recorder's true relative positions (F x N x N x 3), float64."""
+        f, n = self.n_frames, self.n_drones
+        return 8 * f * n * (16 + 3 * n)
 
     @property
     def n_drones(self) -> int:
