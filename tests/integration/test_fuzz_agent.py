@@ -161,5 +161,6 @@ def test_agent_survived_kept_its_rate_and_counted_everything(swarm: Swarm) -> No
     time.sleep(3.0)
     end = swarm.last()
     assert swarm.agent.poll() is None, "the agent died"
-    assert end.rejected == swarm.sent
+    # malformed, or well-formed with a value out of bounds: every one counted, once
+    assert end.rejected + end.out_of_bounds == swarm.sent
     assert end.frame - start.frame >= 25  # 10 Hz realtime: ~30 frames in 3 s

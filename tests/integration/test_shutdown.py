@@ -138,7 +138,7 @@ def test_unplanned_death_is_reported_and_restarted_and_a_late_agent_joins(
         ).stdout.split()
         assert len(victims) == 1
         os.kill(int(victims[0]), signal.SIGKILL)  # the agent this test's run started
-        assert proc.wait(timeout=180) == 0
+        assert proc.wait(timeout=180) == 1  # restarted, but it did not finish every frame
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -146,6 +146,7 @@ def test_unplanned_death_is_reported_and_restarted_and_a_late_agent_joins(
         _kill_leftovers(_children_of_run(run_dir))
     run = json.loads((run_dir / "run.json").read_text())
     assert any("agent-1 exited with status -9" in f for f in run["failures"]), run["failures"]
+    assert run["outcome"] == {"code": 1, "reason": run["failures"][0]} and not run["finished"]
     assert run["restarts"].get("1") == 1 and (run_dir / "logs" / "agent-1.r1.log").exists()
     assert "4" not in run["restarts"]  # a late join is a start, not a restart
     frames = {}
