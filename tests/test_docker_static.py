@@ -1,15 +1,20 @@
-"""Static checks of docker/: no Docker engine is needed (none runs in CI).
+"""Static checks of docker/, next to the real run of tests/integration/test_docker.py.
 
-The image is never built here, so these tests pin what can be checked without it:
+These need no Docker engine, so they run everywhere and pin what can be checked without
+one:
 
-- every compose service's ``command`` (argv for the image's ENTRYPOINT ``swarm``) parses
-  with the real CLI parser, ``swarm_runtime.cli.build_parser()``, as it is at test time;
-- the services agree with each other (router endpoint, run id, scenario) and with the
-  scenario (one agent per drone, ids in range), and the TLS override covers them all;
-- the Dockerfile installs what the Makefile installs for running (the same pinned CPU
-  torch, then the package and its runtime extras; not the test-only extras of
-  :data:`TEST_EXTRAS`, which the package must not import), runs as a non-root user, has a
-  HEALTHCHECK and ENTRYPOINT ["swarm"];
+- every compose service's ``command`` (argv for the image's ENTRYPOINT ``swarm``, after
+  compose's ``${VAR:-default}`` interpolation and shell-like splitting) parses with the
+  real CLI parser, ``swarm_runtime.cli.build_parser()``, as it is at test time;
+- the services agree with each other (router endpoint, run id, scenario, the overrides of
+  ``${SWARM_SET}`` and so the timing mode) and with the scenario (one agent per drone,
+  ids in range), the recorder's run directory lands on the host, and the TLS override
+  covers every service; no file has a top-level ``name:`` (Compose v1.29 rejects it);
+- the Dockerfile installs what the Makefile installs for running (the package and its
+  runtime extras; not the test-only extras of :data:`TEST_EXTRAS`, which the package
+  must not import); torch, pinned and from the CPU index as in the Makefile, only when
+  the build asks for it (``WITH_TORCH=true``), and no process of the swarm imports it; a
+  non-root user, a HEALTHCHECK and ENTRYPOINT ["swarm"];
 - the root .dockerignore (the build context is the repository root) keeps out local
   environments, run output and certificates, and keeps in what the build needs.
 
@@ -28,8 +33,10 @@ import json
 import posixpath
 import re
 import shlex
+import subprocess
 import sys
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from fnmatch import fnmatch
 from pathlib import Path
@@ -48,7 +55,11 @@ DOCKERFILE = DOCKER / "Dockerfile"
 BASE_COMPOSE = DOCKER / "compose.yaml"
 OVERRIDES = sorted(DOCKER.glob("compose.*.yaml"))
 ENDPOINT = re.compile(r"^(?P<proto>tcp|tls|udp|quic)/(?P<host>[^:/]+):(?P<port>\d+)$")
-CLIENT_COMMANDS = {"world", "agent", "monitor"}
+CLIENT_COMMANDS = {"world", "agent", "monitor", "record"}
+SCENARIO_COMMANDS = {"world", "agent", "record"}  # they read the scenario (and --set)
+IDENTITY = {"record": "recorder"}  # the certificate of a command, where not its name
+# compose's interpolation: ${VAR:-default}, ${VAR-default}, ${VAR}, $VAR and $$ (a "$")
+VARIABLE = re.compile(r"\$(?:\$|\{(\w+)(?:(:?-)([^}]*))?\}|(\w+))")
 # extras the Makefile installs for the test suite only, which the image (it runs drones)
 # leaves out: dev (pytest, ruff, mypy, ...) and evo (tests/swarm_runtime/test_tum.py
 # cross-checks our RPE with it)
@@ -58,33 +69,60 @@ TEST_EXTRAS = frozenset({"dev", "evo"})
 # --------------------------------------------------------------------------- compose
 
 
-def _load_yaml(path: Path) -> dict[str, Any]:
+def _interpolate(value: Any, env: Mapping[str, str]) -> Any:
+    """``value`` (a loaded compose file or part of it) with compose's variable
+    substitution done in every string, from ``env``."""
+    if isinstance(value, dict):
+        return {k: _interpolate(v, env) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_interpolate(v, env) for v in value]
+    if not isinstance(value, str):
+        return value
+
+    def sub(m: re.Match[str]) -> str:
+        name, op, default = m[1] or m[4], m[2], m[3] or ""
+        if name is None:
+            return "$"  # $$
+        if op == ":-":
+            return env.get(name) or default
+        if op == "-":
+            return env.get(name, default)
+        return env.get(name, "")
+
+    return VARIABLE.sub(sub, value)
+
+
+def _load_yaml(path: Path, env: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """A compose file, interpolated from ``env`` (default: none set, so every default)."""
     data = yaml.safe_load(path.read_text(encoding="utf-8"))
     assert isinstance(data, dict), f"{path}: not a YAML mapping"
     assert isinstance(data.get("services"), dict), f"{path}: no services mapping"
-    return data
+    return dict(_interpolate(data, env or {}))
 
 
-def _configs() -> list[tuple[str, dict[str, dict[str, Any]]]]:
+def _configs(env: Mapping[str, str]) -> list[tuple[str, dict[str, dict[str, Any]]]]:
     """(name, services) of the base file alone and of the base file plus each override."""
-    base = _load_yaml(BASE_COMPOSE)["services"]
+    base = _load_yaml(BASE_COMPOSE, env)["services"]
     out = [(BASE_COMPOSE.name, base)]
     for path in OVERRIDES:
-        over = _load_yaml(path)["services"]
+        over = _load_yaml(path, env)["services"]
         merged = {name: {**svc, **(over.get(name) or {})} for name, svc in base.items()}
         out.append((f"{BASE_COMPOSE.name}+{path.name}", merged))
     return out
 
 
-CONFIGS = _configs()
+CONFIGS = _configs({})
 CONFIG_IDS = [name for name, _ in CONFIGS]
+# overrides for every process that reads the scenario (docker/compose.yaml: SWARM_SET)
+SET_ENV = {"SWARM_SET": "--set mode=realtime --set duration_s=3"}
+SET_CONFIGS = _configs(SET_ENV)
 
 
 def _argv(name: str, svc: dict[str, Any]) -> list[str]:
     cmd = svc.get("command")
     assert cmd is not None, f"service {name}: no command"
     if isinstance(cmd, str):
-        return shlex.split(cmd)
+        return shlex.split(cmd)  # what compose does with a string command
     assert isinstance(cmd, list), f"service {name}: command is neither a list nor a string"
     return [str(x) for x in cmd]
 
@@ -143,10 +181,19 @@ def test_compose_has_the_swarm_services() -> None:
     assert commands.get("router") == "router", commands
     assert commands.get("world") == "world", commands
     assert commands.get("monitor") == "monitor", commands
+    assert commands.get("recorder") == "record", commands
     agents = {n for n, c in commands.items() if c == "agent"}
     assert agents, "no agent services"
     for name in agents:
         assert name == f"agent-{parsed[name].id}", f"{name} runs --id {parsed[name].id}"
+
+
+@pytest.mark.parametrize("path", [BASE_COMPOSE, *OVERRIDES], ids=lambda p: p.name)
+def test_no_top_level_name(path: Path) -> None:
+    """Compose v1.29 (Debian's docker-compose) rejects a top-level ``name:``; the project
+    is named by ``-p`` or the folder, with Compose v1 and v2 alike."""
+    data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    assert "name" not in data, f"{path.name}: top-level name: (Compose v1.29 refuses the file)"
 
 
 @pytest.mark.parametrize("path", OVERRIDES, ids=[p.name for p in OVERRIDES])
@@ -205,17 +252,24 @@ def test_clients_connect_to_the_router_endpoint(
             assert ns.connect == [expected], f"{name}: --connect {ns.connect}, want {expected}"
 
 
-def _certs_mount(name: str, svc: dict[str, Any]) -> str:
-    """Container path of the read-only docker/certs bind mount of ``svc``."""
+def _volumes(svc: dict[str, Any]) -> list[tuple[str, str, bool]]:
+    """(source, container path, read-only) of each of a service's volumes."""
+    out = []
     for vol in svc.get("volumes") or []:
         if isinstance(vol, str):
             parts = vol.split(":")
-            source, target, ro = parts[0], parts[1], "ro" in parts[2:]
+            out.append((parts[0], parts[1], "ro" in parts[2:]))
         else:
-            source, target, ro = vol.get("source", ""), vol.get("target", ""), vol.get("read_only")
+            out.append((vol.get("source", ""), vol.get("target", ""), bool(vol.get("read_only"))))
+    return out
+
+
+def _certs_mount(name: str, svc: dict[str, Any]) -> str:
+    """Container path of the read-only docker/certs bind mount of ``svc``."""
+    for source, target, ro in _volumes(svc):
         if (DOCKER / source).resolve() == DOCKER / "certs":
-            assert ro, f"{name}: {vol} must be read-only"
-            return str(target)
+            assert ro, f"{name}: {source}:{target} must be read-only"
+            return target
     raise AssertionError(f"{name}: no read-only mount of docker/certs")
 
 
@@ -231,7 +285,7 @@ def test_tls_settings(config: tuple[str, dict[str, dict[str, Any]]]) -> None:
             assert tls_dir is None, f"{name}: --tls-dir without tls/ endpoints"
             continue
         assert tls_dir == _certs_mount(name, services[name]), f"{name}: --tls-dir {tls_dir}"
-        want = f"drone-{ns.id}" if ns.command == "agent" else ns.command
+        want = f"drone-{ns.id}" if ns.command == "agent" else IDENTITY.get(ns.command, ns.command)
         assert ns.identity == want, f"{name}: --identity {ns.identity}, want {want}"
 
 
@@ -240,6 +294,11 @@ def _app_dir() -> str:
     app = _dockerfile_state().app_dir
     assert app, "the Dockerfile copies no `.` (the repository) into the image"
     return app
+
+
+def _workdir() -> str:
+    """The image's working directory (where relative paths of a command resolve)."""
+    return _dockerfile_state().workdir
 
 
 def _host_path(container_path: str, where: str) -> Path:
@@ -257,8 +316,9 @@ def test_scenario_run_id_and_agent_ids(config: tuple[str, dict[str, dict[str, An
     worlds = _by_command(parsed, "world")
     agents = _by_command(parsed, "agent")
     assert len(worlds) == 1, f"expected one world: {list(worlds)}"
-    scenarios = {ns.scenario for ns in [*worlds.values(), *agents.values()]}
-    assert len(scenarios) == 1, f"world and agents use different scenarios: {scenarios}"
+    readers = [ns for ns in parsed.values() if ns.command in SCENARIO_COMMANDS]
+    scenarios = {ns.scenario for ns in readers}
+    assert len(scenarios) == 1, f"world, agents, recorder use different scenarios: {scenarios}"
     (scenario,) = scenarios
     path = _host_path(scenario, "scenario")
     assert path.parent == ROOT / "scenarios", f"{scenario} is not a shipped scenario"
@@ -277,6 +337,44 @@ def test_scenario_run_id_and_agent_ids(config: tuple[str, dict[str, dict[str, An
     late = {j.drone for j in sc.faults.late_joins}
     missing = sorted(set(range(sc.n_drones)) - late - set(ids))
     assert not missing, f"{sc.name}: the world would wait for drones {missing}: no service"
+
+
+@pytest.mark.parametrize("config", SET_CONFIGS, ids=[name for name, _ in SET_CONFIGS])
+def test_every_process_runs_the_same_overrides(
+    config: tuple[str, dict[str, dict[str, Any]]],
+) -> None:
+    """One timing mode (and scenario) for the whole run: the world, every agent and the
+    recorder get the same ``--set`` overrides (``${SWARM_SET}``), and the world no ``--mode``
+    of its own (an agent's ``--mode`` is its Zenoh session's, not lockstep/realtime)."""
+    _, services = config
+    parsed = _parsed(services)
+    want = shlex.split(SET_ENV["SWARM_SET"])[1::2]
+    sets = {n: ns.set for n, ns in parsed.items() if ns.command in SCENARIO_COMMANDS}
+    differ = {n: s for n, s in sets.items() if s != want}
+    assert not differ, f"SWARM_SET={SET_ENV['SWARM_SET']!r} gives {want}, but: {differ}"
+    for name, ns in _by_command(parsed, "world").items():
+        assert ns.mode is None, f"{name}: --mode {ns.mode} for the world only; use SWARM_SET"
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=CONFIG_IDS)
+def test_recorder_writes_to_the_host_and_the_world_waits_for_it(
+    config: tuple[str, dict[str, dict[str, Any]]],
+) -> None:
+    """``swarm record``'s run directory lands in a host folder (a bind mount), not in the
+    container, and the world starts publishing only once the recorder is connected."""
+    _, services = config
+    parsed = _parsed(services)
+    assert list(_by_command(parsed, "record")) == ["recorder"], "expected one recorder"
+    out = parsed["recorder"].out or "runs"  # default: runs/<name>-recorded-<time>
+    out = posixpath.normpath(posixpath.join(_workdir(), out))
+    targets = [target for _, target, ro in _volumes(services["recorder"]) if not ro]
+    assert any(out == t or out.startswith(t.rstrip("/") + "/") for t in targets), (
+        f"recorder writes {out}, which no writable volume mounts ({targets}): lost with it"
+    )
+    health = services["recorder"].get("healthcheck") or {}
+    assert health.get("test") and not health.get("disable"), "recorder: no healthcheck"
+    dep = (services["world"].get("depends_on") or {}).get("recorder") or {}
+    assert dep.get("condition") == "service_healthy", f"world: depends_on recorder {dep}"
 
 
 # ------------------------------------------------------------------------ Dockerfile
@@ -323,18 +421,35 @@ PIP_VALUE_OPTIONS = {
 PACKAGE_SPEC = re.compile(r"^(?P<path>\.|\.?/[^\[]*)(\[(?P<extras>[^\]]*)\])?$")
 
 
+# `if [ "$WITH_TORCH" = true ]; then ...`: a RUN whose installs a build argument switches on
+SWITCH = re.compile(r'\bif \[ "\$\{?(\w+)\}?" = true \]')
+
+
 @dataclass
 class PipInstall:
     specs: list[str]
     options: dict[str, str]
     cwd: str = "."
+    switch: str | None = None  # the build argument that must be "true" for it to run
+
+
+def _commands(shell: str) -> list[list[str]]:
+    """The simple commands of a shell line (``a && b; c``), as words (quotes respected)."""
+    lexer = shlex.shlex(shell, posix=True, punctuation_chars=";&|")
+    lexer.whitespace_split = True
+    out: list[list[str]] = [[]]
+    for word in lexer:
+        if word and set(word) <= set(";&|"):
+            out.append([])
+        else:
+            out[-1].append(word)
+    return [words for words in out if words]
 
 
 def _pip_installs(shell: str, cwd: str = ".") -> list[PipInstall]:
     """The `pip install` commands of a shell line (``a && b; c``)."""
     out = []
-    for part in re.split(r"&&|\|\||;", shell):
-        words = shlex.split(part)
+    for words in _commands(shell):
         for k in range(len(words) - 1):
             # pip, /opt/venv/bin/pip, pip3 and `python -m pip`
             if posixpath.basename(words[k]) in ("pip", "pip3") and words[k + 1] == "install":
@@ -382,15 +497,40 @@ def _package(installs: list[PipInstall]) -> tuple[int, str, set[str]] | None:
 
 @dataclass
 class DockerfileState:
+    """What the Dockerfile does with its build arguments' defaults; ``instructions`` are
+    those of the image (the last stage), the ``ARG`` defaults substituted."""
+
     instructions: list[tuple[str, str]]
     installs: list[PipInstall] = field(default_factory=list)
     app_dir: str | None = None
+    workdir: str = "/"  # the image's working directory
+    args: dict[str, str] = field(default_factory=dict)  # build argument -> its default
+    bases: list[str] = field(default_factory=list)  # each FROM's image, as written
+
+
+def _expand(text: str, values: Mapping[str, str]) -> str:
+    """``text`` with the build arguments ``values`` substituted ($NAME, ${NAME})."""
+
+    def sub(m: re.Match[str]) -> str:
+        name = m[1] or m[4]
+        return values[name] if name in values else m[0]
+
+    return VARIABLE.sub(sub, text)
 
 
 def _dockerfile_state() -> DockerfileState:
-    state = DockerfileState(_instructions(DOCKERFILE.read_text(encoding="utf-8")))
+    state = DockerfileState([])
     workdir = "/"
-    for keyword, args in state.instructions:
+    for keyword, raw in _instructions(DOCKERFILE.read_text(encoding="utf-8")):
+        if keyword == "ARG":
+            name, _, default = raw.partition("=")
+            state.args.setdefault(name.strip(), default.strip().strip('"'))
+            continue
+        args = _expand(raw, state.args)
+        if keyword == "FROM":
+            state.bases.append(raw.split()[0])
+            state.instructions, workdir = [], "/"  # a new stage
+        state.instructions.append((keyword, args))
         if keyword == "WORKDIR":
             workdir = posixpath.join(workdir, args)
         elif keyword in ("COPY", "ADD"):
@@ -400,7 +540,11 @@ def _dockerfile_state() -> DockerfileState:
             if "." in sources or "./" in sources:
                 state.app_dir = posixpath.normpath(posixpath.join(workdir, dest))
         elif keyword == "RUN":
-            state.installs += _pip_installs(args, workdir)
+            switch = SWITCH.search(raw)
+            for inst in _pip_installs(args, workdir):
+                inst.switch = switch[1] if switch else None
+                state.installs.append(inst)
+        state.workdir = workdir
     return state
 
 
@@ -446,6 +590,54 @@ def test_dockerfile_installs_what_the_makefile_installs() -> None:
     )
 
 
+def test_torch_only_when_asked() -> None:
+    """The agent image has no torch (the agents run the learned matcher with numpy): its
+    install runs only when a build argument that defaults to false is true."""
+    state = _dockerfile_state()
+    pin = _torch_pin(state.installs)
+    assert pin, "the Dockerfile pins no torch==X"
+    switch = state.installs[pin[0]].switch
+    assert switch, 'torch is installed always; guard it with if [ "$WITH_TORCH" = true ]'
+    assert state.args.get(switch) != "true", f"ARG {switch} defaults to true"
+    for inst in state.installs:  # nothing else brings torch in
+        reqs = [Requirement(s) for s in inst.specs if not PACKAGE_SPEC.match(s)]
+        assert inst.switch or all(_norm(r.name) != "torch" for r in reqs), inst
+
+
+def _optional_distributions() -> set[str]:
+    """The distributions that only a switched-on build installs (torch: WITH_TORCH=true)."""
+    state = _dockerfile_state()
+    return {
+        _norm(Requirement(spec).name)
+        for inst in state.installs
+        if inst.switch
+        for spec in inst.specs
+        if not PACKAGE_SPEC.match(spec)
+    }
+
+
+def test_the_swarm_processes_do_not_import_what_the_image_leaves_out() -> None:
+    """The CLI, the agent, the world, the router, the monitor, the recorder and the report
+    load without the optional distributions (torch): they import none of them."""
+    modules = sorted(
+        module
+        for module, dists in importlib.metadata.packages_distributions().items()
+        if {_norm(d) for d in dists} & _optional_distributions()
+    )
+    assert modules, "the optional distributions are not installed here: nothing to check"
+    code = (
+        "import sys; import swarm_runtime.cli as c; c.build_parser(); "
+        "import agents.agent, swarm_runtime.world.node, swarm_runtime.run.record, "
+        "swarm_runtime.run.monitor, swarm_runtime.report, swarm_runtime.net.certs; "
+        f"print(*sorted(set({modules!r}) & set(sys.modules)))"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=False
+    )
+    assert res.returncode == 0, res.stderr
+    assert not res.stdout.strip(), f"imported, though the agent image lacks them: {res.stdout}"
+
+
 def test_test_extras_are_not_used_by_the_package() -> None:
     """What the image leaves out as test tooling is declared, and no package module imports
     it, not even as an optional (guarded) import: such an extra would be a runtime one."""
@@ -469,10 +661,13 @@ def test_test_extras_are_not_used_by_the_package() -> None:
 
 
 def test_dockerfile_runtime_settings() -> None:
-    instructions = _dockerfile_state().instructions
+    state = _dockerfile_state()
     by_keyword: dict[str, list[str]] = {}
-    for keyword, args in instructions:
+    for keyword, args in state.instructions:
         by_keyword.setdefault(keyword, []).append(args)
+    # every stage starts from the build argument BASE: docker/build-base.sh's image where
+    # no registry is reachable (docker build --build-arg BASE=...)
+    assert set(state.bases) == {"${BASE}"}, f"FROM {state.bases}: use FROM ${{BASE}}"
     base = by_keyword["FROM"][0].split()[0]
     assert base.startswith("python:3.11"), f"base image {base} (the project targets 3.11)"
     users = by_keyword.get("USER", [])
@@ -535,8 +730,9 @@ def _third_party_imports(guarded: bool = False) -> dict[str, set[str]]:
 
 
 def _image_distributions() -> set[str]:
-    """Distributions the image gets: its pip installs, the package's dependencies and the
-    extras it installs, and (from this environment's metadata) all of their dependencies."""
+    """Distributions the image gets: its pip installs (not those a build argument switches
+    on), the package's dependencies and the extras it installs, and (from this
+    environment's metadata) all of their dependencies."""
     state = _dockerfile_state()
     project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
     package = _package(state.installs)
@@ -545,7 +741,8 @@ def _image_distributions() -> set[str]:
     for extra in sorted(extras):
         wanted += project.get("optional-dependencies", {}).get(extra, [])
     for inst in state.installs:
-        wanted += [s for s in inst.specs if not PACKAGE_SPEC.match(s)]
+        if not inst.switch:
+            wanted += [s for s in inst.specs if not PACKAGE_SPEC.match(s)]
     seen: set[str] = set()
     while wanted:
         req = Requirement(wanted.pop())
@@ -561,7 +758,7 @@ def _image_distributions() -> set[str]:
 def test_image_installs_every_imported_distribution() -> None:
     """The image installs the package non-editable from its declared dependencies only: a
     module imported without being declared (installed by hand here) is missing there."""
-    image = _image_distributions()
+    image = _image_distributions() | _optional_distributions()  # optional: the test above
     to_dist = importlib.metadata.packages_distributions()
     missing = []
     for module, files in sorted(_third_party_imports().items()):
