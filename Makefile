@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint clean bytecode
+.PHONY: demo test lint clean bytecode docker-tools
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -23,7 +23,12 @@ bytecode: $(STAMP)
 demo: bytecode
 	$(BIN)/swarm run scenarios/demo.yaml
 
-test: bytecode
+# tests/integration/test_docker.py needs Docker, docker-compose and debootstrap: installed
+# here with apt-get when missing and root (CI's fresh machine); elsewhere the test skips.
+docker-tools:
+	docker/ensure-tools.sh
+
+test: bytecode docker-tools
 	$(BIN)/ruff check swarm_runtime agents estimator tests benchmarks
 	$(BIN)/ruff format --check swarm_runtime agents estimator tests benchmarks
 	$(BIN)/mypy

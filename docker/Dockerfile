@@ -14,6 +14,8 @@ ARG BASE=python:3.11-slim
 
 # ---- build: the virtual environment, slimmed; the image below copies only /opt/venv.
 FROM ${BASE} AS build
+# tests/integration/test_docker.py tags this stage (its cache) and prunes stale copies by it
+LABEL org.swarm-runtime.stage="build"
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
