@@ -51,7 +51,8 @@ RUN pip install --no-compile /app
 # - debug symbols of the compiled extensions (strip), except the libraries that auditwheel
 #   vendored into *.libs/ (patched with patchelf: strip breaks them, "ELF load command
 #   address/offset not page-aligned") and torch's; every stripped file must still load;
-# - the third-party test suites, C/Cython sources and headers, and pip and setuptools;
+# - the third-party test suites, C/Cython sources and headers, pip and setuptools (torch
+#   requires the latter: kept in the training image);
 # - bytecode for every module: only what the processes import gets it, by a one-second
 #   offline run (simulator, agents, PGO, recorder, report and plots) and by importing the
 #   network processes' modules, plus all of our own packages. A module outside that set
@@ -64,7 +65,8 @@ RUN find /opt/venv -name '*.so*' -type f -not -path '*.libs/*' -not -path '*/tor
         \( -name tests -o -name test \) -prune -exec rm -rf {} + \
     && find /opt/venv/lib/python3.11/site-packages \( -name '*.c' -o -name '*.pyx' \
         -o -name '*.pxd' -o -name '*.h' \) -type f -delete \
-    && pip uninstall -q -y pip setuptools \
+    && pip uninstall -q -y pip \
+    && if [ "$WITH_TORCH" != true ]; then pip uninstall -q -y setuptools; fi \
     && export PYTHONDONTWRITEBYTECODE= MPLCONFIGDIR=/tmp/mpl \
     && swarm run /app/scenarios/demo.yaml --offline --set duration_s=1 --out /tmp/warm > /dev/null \
     && python3 -c "import agents.agent, swarm_runtime.world.node, swarm_runtime.run.record, swarm_runtime.run.monitor, swarm_runtime.net.certs, swarm_runtime.net.security, swarm_runtime.net.transport, rich.live, swarm_runtime.cli as c; c.build_parser()" \
