@@ -65,8 +65,8 @@ RUN find /opt/venv -name '*.so*' -type f -not -path '*.libs/*' -not -path '*/tor
         \( -name tests -o -name test \) -prune -exec rm -rf {} + \
     && find /opt/venv/lib/python3.11/site-packages \( -name '*.c' -o -name '*.pyx' \
         -o -name '*.pxd' -o -name '*.h' \) -type f -delete \
-    && pip uninstall -q -y pip \
     && if [ "$WITH_TORCH" != true ]; then pip uninstall -q -y setuptools; fi \
+    && pip uninstall -q -y pip \
     && export PYTHONDONTWRITEBYTECODE= MPLCONFIGDIR=/tmp/mpl \
     && swarm run /app/scenarios/demo.yaml --offline --set duration_s=1 --out /tmp/warm > /dev/null \
     && python3 -c "import agents.agent, swarm_runtime.world.node, swarm_runtime.run.record, swarm_runtime.run.monitor, swarm_runtime.net.certs, swarm_runtime.net.security, swarm_runtime.net.transport, rich.live, swarm_runtime.cli as c; c.build_parser()" \
