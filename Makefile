@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint clean bytecode chromium
+.PHONY: demo test lint clean bytecode chromium docker-tools
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -30,7 +30,12 @@ chromium:
 	@command -v chromium >/dev/null 2>&1 || [ "$$(id -u)" != 0 ] || ! command -v apt-get >/dev/null \
 		|| { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
-test: bytecode chromium
+# tests/integration/test_docker.py needs Docker, docker-compose and debootstrap: installed
+# here with apt-get when missing and root (CI's fresh machine); elsewhere the test skips.
+docker-tools:
+	docker/ensure-tools.sh
+
+test: bytecode chromium docker-tools
 	$(BIN)/ruff check swarm_runtime agents estimator tests benchmarks
 	$(BIN)/ruff format --check swarm_runtime agents estimator tests benchmarks
 	$(BIN)/mypy
