@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from agents.core import AgentCore, FrameOutput
+from swarm_runtime.errors import MessageError
 from swarm_runtime.wire import (
     Message,
     PosesMsg,
@@ -31,6 +32,7 @@ from swarm_runtime.wire import (
     encode,
     keys,
 )
+from swarm_runtime.wire.fields import BoundsError
 from swarm_runtime.wire.keys import Topic
 
 Post = Callable[[str, Message], tuple[int, Message]]
@@ -93,7 +95,8 @@ class LockstepSwarm:
             state = core.state() if core.state_due() else None
             frames.append(AgentFrame(out, core.telemetry(out, latency_ms), state, s))
             if state is not None:
-                states.append(self._post(core.drone, self._key(core, Topic.STATE), state, secs))
+                key = self._key(core, Topic.STATE)
+                states.append((core.drone, key, self._post(core.drone, key, state, secs)))
         self._deliver(states)
         return frames
 
@@ -101,6 +104,8 @@ class LockstepSwarm:
         """``core``'s sensors as they arrive (posted, through its door)."""
         key = keys.sensors(self.run_id, core.drone)
         nbytes, got = self._post(core.drone, key, msg, secs)
+        if isinstance(got, MessageError):  # the simulator's own sensors: nothing to fall back to
+            raise got
         core.receive(key, got, nbytes)
         assert isinstance(got, SensorsMsg)
         return got
@@ -110,9 +115,14 @@ class LockstepSwarm:
 
     def _post(
         self, drone: int, key: str, msg: Message, secs: list[dict[str, float]]
-    ) -> tuple[int, Message]:
+    ) -> tuple[int, Message | MessageError]:
+        """``post`` the message (timed); a message the post's wire refuses is the error,
+        which every receiver counts as a rejected payload."""
         t0 = time.perf_counter()
-        out = self.post(key, msg)
+        try:
+            out: tuple[int, Message | MessageError] = self.post(key, msg)
+        except MessageError as err:
+            out = (0, err)
         secs[self._index[drone]]["post"] += time.perf_counter() - t0
         return out
 
@@ -121,28 +131,27 @@ class LockstepSwarm:
         name: str,
         step: Callable[[AgentCore], PvoMsg | PosesMsg],
         secs: list[dict[str, float]],
-    ) -> list[tuple[int, Message]]:
+    ) -> list[_Posted]:
         """Every agent's ``step`` (timed), each message posted."""
         out = []
         for core, s in zip(self.cores, secs, strict=True):
             t0 = time.perf_counter()
             msg = step(core)
             s[name] = time.perf_counter() - t0
-            topic = Topic.PVO if isinstance(msg, PvoMsg) else Topic.POSES
-            out.append(self._post(core.drone, self._key(core, topic), msg, secs))
+            key = self._key(core, Topic.PVO if isinstance(msg, PvoMsg) else Topic.POSES)
+            out.append((core.drone, key, self._post(core.drone, key, msg, secs)))
         return out
 
-    def _deliver(self, batch: list[tuple[int, Message]]) -> None:
+    def _deliver(self, batch: list[_Posted]) -> None:
         """Hand every agent its neighbours' messages (the core's door applies the loss)."""
         for core in self.cores:
-            for nbytes, msg in batch:
-                src = getattr(msg, "drone", -1)
-                if src != core.drone:
-                    topic = _topic(msg)
-                    core.receive(keys.swarm(self.run_id, src, topic), msg, nbytes)
+            for src, key, (nbytes, msg) in batch:
+                if src == core.drone:
+                    continue
+                if isinstance(msg, MessageError):
+                    core.reject(key, str(msg), isinstance(msg, BoundsError))
+                else:
+                    core.receive(key, msg, nbytes)
 
 
-def _topic(msg: Message) -> Topic:
-    if isinstance(msg, PvoMsg):
-        return Topic.PVO
-    return Topic.POSES if isinstance(msg, PosesMsg) else Topic.STATE
+_Posted = tuple[int, str, tuple[int, "Message | MessageError"]]  # (sender, key, post's result)

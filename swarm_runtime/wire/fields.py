@@ -195,7 +195,10 @@ def array_of(b: Any, dtype: np.dtype, shape: tuple[int, ...], name: str) -> np.n
 
 
 def raw_bytes(a: Any, dtype: np.dtype) -> bytes:
-    return np.ascontiguousarray(a, dtype=dtype).tobytes()
+    """``a`` as little-endian ``dtype`` bytes; a value too large for it becomes inf (which
+    the receiver rejects), without numpy's overflow warning."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.ascontiguousarray(a, dtype=dtype).tobytes()
 
 
 # ----------------------------------------------------------------------------- codecs

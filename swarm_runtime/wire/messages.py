@@ -66,11 +66,13 @@ MAX_STEP_M = 100.0  # [m] one frame's translation (1 km/s at 10 Hz)
 MAX_VAR_M2 = 1e6  # [m^2] a position variance (1 km standard deviation)
 MAX_TIME_S = 1e7  # [s] simulated time (about 115 days)
 MAX_LATENCY_MS = 1e7  # [ms]
-PI = float(np.pi)
-INCREMENT = ((-PI,) * 3 + (-MAX_STEP_M,) * 3, (PI,) * 3 + (MAX_STEP_M,) * 3)  # [rad, m]
+# each component of a rotation vector of norm <= pi, with room for the compact yaw's
+# rounding (2**-13 rad) and float32's [rad]
+ANGLE_MAX = float(np.pi) + 1e-3
+INCREMENT = ((-ANGLE_MAX,) * 3 + (-MAX_STEP_M,) * 3, (ANGLE_MAX,) * 3 + (MAX_STEP_M,) * 3)  # [rad, m]
 POSITION = (-MAX_POSITION_M, MAX_POSITION_M)
 VARIANCE = (0.0, MAX_VAR_M2)
-ROTVEC = (-PI, PI)  # each component of a rotation vector of norm <= pi [rad]
+ROTVEC = (-ANGLE_MAX, ANGLE_MAX)
 
 ENCODING_CODE = {WireEncoding.FLOAT32: 0, WireEncoding.FLOAT64: 1, WireEncoding.COMPACT: 2}
 FLOAT_DTYPE: dict[WireEncoding, np.dtype] = {WireEncoding.FLOAT32: F32, WireEncoding.FLOAT64: F64}
@@ -105,7 +107,7 @@ class TruthMsg:
     time_s: float = declare("k / rate_hz", Real(), "s", bound=(0.0, MAX_TIME_S))
     poses_w: np.ndarray = declare(
         "true poses T_W_i", Array(("N", 6), F64), "rotvec rad, position m", "world", ("N", 6),
-        bound=((-PI,) * 3 + (-1e6,) * 3, (PI,) * 3 + (1e6,) * 3),
+        bound=((-ANGLE_MAX,) * 3 + (-1e6,) * 3, (ANGLE_MAX,) * 3 + (1e6,) * 3),
     )  # fmt: skip
     labels: tuple[np.ndarray, ...] = declare(
         "N lists (D_i,) int, true id of each detection of drone i, -1 = fake", Labels("N")

@@ -245,3 +245,72 @@ def test_four_hosts_realtime_bytes_match_the_kernel(
     for line, (app_tx, k_tx, app_rx, k_rx) in zip(report[1:], checks, strict=True):
         assert abs(app_tx - k_tx) <= 0.15 * k_tx, line
         assert abs(app_rx - k_rx) <= 0.15 * k_rx, line
+
+
+def test_a_deployed_tls_swarm_recorded_by_swarm_record_matches_the_launcher(
+    hosts: list[str], tmp_path: Path
+) -> None:
+    """Router (with the ACL) and world on host 0, the five agents on hosts 1-3, `swarm
+    record` on host 3 as the read-only `recorder` identity, all over mutual TLS: the run
+    directory it writes has the launcher's figures (a local `swarm run` of the scenario):
+    the same RPE and matches, comm within 5%."""
+    sc = tmp_path / "scenario.yaml"
+    sc.write_text((SCENARIO % "compact").replace("mode: realtime", "mode: lockstep"))
+    certs, endpoint = tmp_path / "certs", "tls/10.77.0.1:7447"
+    swarm = [sys.executable, "-m", "swarm_runtime.cli"]
+    made = subprocess.run(
+        [*swarm, "certs", "--drones", "5", "--out", str(certs), "--host", "10.77.0.1"],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert made.returncode == 0, made.stderr
+    tls = ["--connect", endpoint, "--tls-dir", str(certs)]
+    procs: list[subprocess.Popen[bytes]] = []
+
+    def spawn(ns: str, argv: list[str], name: str) -> subprocess.Popen[bytes]:
+        log = (tmp_path / f"{name}.log").open("wb")
+        p = subprocess.Popen(
+            ["ip", "netns", "exec", ns, *argv], cwd=ROOT, stdout=log, stderr=subprocess.STDOUT
+        )
+        procs.append(p)
+        return p
+
+    try:
+        router = [*swarm, "router", "--listen", endpoint, "--tls-dir", str(certs)]
+        acl = ["--identity", "router", "--acl-run", "ns", "--acl-drones", "5"]
+        spawn(hosts[0], [*router, *acl], "router")
+        time.sleep(1.5)
+        recorder = spawn(hosts[3], [*swarm, "record", str(sc), *tls, "--identity", "recorder",
+                                    "--run-id", "ns", "--out", str(tmp_path / "recorded")],
+                         "recorder")  # fmt: skip
+        for d, h in AGENT_HOST.items():
+            spawn(hosts[h], [sys.executable, "-m", "agents", "--id", str(d), "--scenario",
+                             str(sc), *tls, "--run-id", "ns"], f"agent-{d}")  # fmt: skip
+        time.sleep(1.0)
+        world = spawn(hosts[0], [*swarm, "world", str(sc), *tls, "--identity", "world",
+                                 "--run-id", "ns"], "world")  # fmt: skip
+        assert world.wait(timeout=180) == 0, (tmp_path / "world.log").read_text()[-2000:]
+        assert recorder.wait(timeout=60) == 0, (tmp_path / "recorder.log").read_text()[-2000:]
+    finally:
+        for p in procs:  # only what this test started
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+    local = subprocess.run(
+        [*swarm, "run", str(sc), "--set", "network.run_id=ns", "--out", str(tmp_path / "local")],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert local.returncode == 0, local.stderr[-2000:]
+    a = json.loads((tmp_path / "local" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "recorded" / "metrics.json").read_text())
+    assert b["finished"] and b["frames_finished"] == a["frames_finished"] == 100
+    assert b["rpe_rmse_m"] == a["rpe_rmse_m"] and b["match"] == a["match"]
+    for key in ("mean_tx_bytes_per_s", "mean_rx_bytes_per_s"):
+        assert abs(b["comm"][key] - a["comm"][key]) <= 0.05 * a["comm"][key], key
+    ca, cb = a["comm"], b["comm"]
+    print(f"comm tx / rx [B/s]: recorded {cb['mean_tx_bytes_per_s']:.0f} / "
+          f"{cb['mean_rx_bytes_per_s']:.0f}, launcher {ca['mean_tx_bytes_per_s']:.0f} / "
+          f"{ca['mean_rx_bytes_per_s']:.0f}")  # fmt: skip

@@ -811,3 +811,17 @@ def test_telemetry_of_older_agents_without_pgo_skipped_decodes() -> None:
     assert isinstance(old, TelemetryMsg) and old.deadline_misses == 4 and old.pgo_skipped == 0
     with pytest.raises(MessageError, match=r"expected 20 \(14 from older writers\)"):
         decode(msgpack.packb(fields[:13]))
+
+
+def test_rotations_at_the_edge_of_their_bounds_round_trip_in_every_encoding() -> None:
+    """A yaw of +-pi rounds to just beyond pi in the compact code (2**-13 rad steps): an
+    honest state must still pass the bounds (seen: a rejected state of nlos-5)."""
+    for yaw in (np.pi, -np.pi, np.nextafter(np.pi, 0.0)):
+        msg = StateMsg(3, 0, np.array([1, 2]), np.array([[0, 0, yaw]] * 2), np.ones((2, 3)),
+                       np.ones(2))  # fmt: skip
+        for encoding in WireEncoding:
+            out = decode(encode(msg, encoding))
+            assert isinstance(out, StateMsg) and abs(abs(out.rotvec[0, 2]) - np.pi) < 1e-3
+    pvo = PvoMsg(3, 0, np.array([np.pi, -np.pi, 0.0, 0.0, 0.0, 0.0]))
+    for encoding in WireEncoding:
+        assert isinstance(decode(encode(pvo, encoding)), PvoMsg)
