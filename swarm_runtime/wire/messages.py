@@ -69,7 +69,10 @@ MAX_LATENCY_MS = 1e7  # [ms]
 # each component of a rotation vector of norm <= pi, with room for the compact yaw's
 # rounding (2**-13 rad) and float32's [rad]
 ANGLE_MAX = float(np.pi) + 1e-3
-INCREMENT = ((-ANGLE_MAX,) * 3 + (-MAX_STEP_M,) * 3, (ANGLE_MAX,) * 3 + (MAX_STEP_M,) * 3)  # [rad, m]
+INCREMENT = (  # [rad, m]
+    (-ANGLE_MAX,) * 3 + (-MAX_STEP_M,) * 3,
+    (ANGLE_MAX,) * 3 + (MAX_STEP_M,) * 3,
+)
 POSITION = (-MAX_POSITION_M, MAX_POSITION_M)
 VARIANCE = (0.0, MAX_VAR_M2)
 ROTVEC = (-ANGLE_MAX, ANGLE_MAX)
