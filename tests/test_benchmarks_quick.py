@@ -113,7 +113,8 @@ def test_startup_benchmark_quick_starts_agents() -> None:
 @pytest.mark.multiprocess
 def test_view_benchmark_quick_alternates_runs_and_prints_the_overhead() -> None:
     out = _run(["benchmarks/view.py", "--quick"])
-    rows = [x.split() for x in out.splitlines() if x.split() and x.split()[0].isdigit()]
+    rows = [r for r in (x.split() for x in out.splitlines()) if r and r[0].isdigit()]
+    rows = [r for r in rows if len(r) > 1 and r[1] in ("no", "yes")]  # not the header line
     assert [r[1] for r in rows] == ["no", "yes"]
     assert all(float(r[2]) > 0 for r in rows) and float(rows[1][4]) > 0  # agents, viewer CPU
     assert "overhead" in out.splitlines()[-1]
