@@ -128,10 +128,16 @@ class Agent:
                 log.warning("agent %d: the launcher is gone; exiting", self.drone)
                 return
             idle = self.core.phase is Phase.IDLE
-            wait = 0.5 if idle else self._deadline - time.monotonic()
+            now = time.monotonic()
+            wait = 0.5 if idle else self._deadline - now
+            held = self.core.next_release() if self.core.realtime else None
+            if held is not None:
+                wait = min(wait, held - now)
             item = self.bus.get(min(max(wait, 0.0), 0.5))
             if item is not None:
                 self._dispatch(item)
+            if held is not None:
+                self.core.release(time.monotonic())  # the emulated network's delivery
             self._advance()
             if self._send_state:
                 self._publish_state()
@@ -145,7 +151,7 @@ class Agent:
         except MessageError as err:
             self.core.reject(item.key, str(err), isinstance(err, BoundsError))
             return
-        event = self.core.receive(item.key, msg, len(item.payload))
+        event = self.core.receive(item.key, msg, len(item.payload), item.arrived or None)
         if event is Event.SENSORS and isinstance(msg, SensorsMsg):
             self._start_frame(msg, item.arrived or time.monotonic())
         elif event is Event.END:
@@ -212,6 +218,7 @@ class Agent:
         ``behind``: the new frame came)."""
         if force:
             self.counters.absent += len(self._alive() - self.core.arrived())
+        self.core.in_frame_s = self._in_frame()
         if self.core.phase is Phase.PVO:
             self._send(Topic.POSES, self.core.share())
             self._deadline = self._phase_deadline(REALTIME_POSES_WAIT)
@@ -238,6 +245,11 @@ class Agent:
         if not self.pacer.turn(self.core.frame, self.drone):
             return True
         return not self.pacer.fits(time.monotonic(), self._pgo_end())
+
+    def _in_frame(self) -> float:
+        """[s] since the current frame's sensors arrived (realtime; lockstep: 0, its ages
+        are counted in frames)."""
+        return max(time.monotonic() - self._t_arrived, 0.0) if self.core.realtime else 0.0
 
     def _paced(self) -> bool:
         return self.sc.mode == "realtime" and self.sc.network.realtime_skip_pgo

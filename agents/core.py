@@ -20,23 +20,27 @@ identical estimates.
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import numpy as np
 
-from agents.neighbours import NeighbourTable, pvo_to_pose
+from agents.neighbours import AMEND_FRAMES, Amendment, NeighbourTable, pvo_to_pose
 from agents.pacing import staggered
 from agents.settings import estimator_config, initial_state, make_matcher
 from agents.trust import Trust, credible_shares, gross_odometry
+from estimator.aging import bring_forward
 from estimator.geometry import pose_from_rotvec, rotvec_of
 from estimator.local import FrameEstimate, FrameInput, FrontEnd, LocalEstimator, Share
 from estimator.matching import Matcher
 from estimator.relocalize import align_rotation, level, rotate_view_by
 from swarm_runtime.faults.links import LossModel, NoLoss
+from swarm_runtime.faults.network import DelayLine, NetworkEmulator
 from swarm_runtime.net.metering import Meter
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import (
+    AgentMessage,
     ControlMsg,
     Message,
     PosesMsg,
@@ -48,6 +52,7 @@ from swarm_runtime.wire import (
 )
 from swarm_runtime.wire.fields import counters
 from swarm_runtime.wire.keys import Topic
+from swarm_runtime.wire.messages import MAX_AGE_MS
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +60,7 @@ REJOIN_ROT_SIGMA_RAD = float(np.deg2rad(10.0))  # [rad] a neighbour's stale view
 STATE_PERIOD_FRAMES = 10  # full-state broadcast period (and on a neighbour's (re)join)
 FUTURE_FRAMES = 10  # a neighbour's message at most this many frames ahead is kept for later
 EARLY_PER_NEIGHBOUR = 6  # the early buffer holds this many messages per neighbour at most
+MAX_SHARE_AGE = 5  # a neighbour's front end at most this many frames old is still used
 ESTIMATOR_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError)  # a failed frame
 TELEMETRY_COUNTERS = tuple(counters(TelemetryMsg))  # the counters telemetry carries
 
@@ -104,6 +110,9 @@ class AgentCounters:
     failures: int = 0  # frames whose matcher or PGO failed (ended with the prior)
     quarantine: int = 0  # neighbours quarantined now
     absent: int = 0  # neighbours whose message of a phase was still missing when it ended
+    delayed: int = 0  # messages the emulated network held back (faults.delay)
+    reordered: int = 0  # messages delivered after a later one of the same sender and topic
+    throttled: int = 0  # messages the sender's emulated rate cap dropped (faults.rate_cap)
 
 
 @dataclass(frozen=True)
@@ -151,16 +160,29 @@ class AgentCore:
         self._arrived: dict[tuple[Topic, int], set[int]] = {}
         self._future: list[tuple[str, PvoMsg | PosesMsg, int]] = []
         self._realign = False
+        self.network = NetworkEmulator(scenario, drone)
+        self.realtime = scenario.mode == "realtime"
+        self._held: DelayLine[tuple[str, AgentMessage, int]] = DelayLine()
+        self._newest: dict[tuple[int, Topic], int] = {}  # (sender, topic) -> newest frame
+        self._amendments: list[Amendment] = []
+        self._gains: dict[int, np.ndarray] = {}  # frame -> the estimator's gain (P,) then
+        self.in_frame_s = 0.0  # [s] since the frame's sensors (the realtime driver sets it)
+        n = scenario.n_drones
+        self._age_pvo = np.full(n, -1, dtype=np.int64)  # [ms] this frame's, -1 = none used
+        self._age_share = np.full(n, -1, dtype=np.int64)
 
     @property
     def frame(self) -> int:
         return -1 if self.sensors is None else self.sensors.frame
 
     # -- the door ---------------------------------------------------------------------
-    def receive(self, key: str, msg: Message, nbytes: int) -> Event | None:
-        """A decoded message that arrived on ``key`` (``nbytes`` of payload). The drone it
-        is from (or for) is the key's: a payload that names another is rejected. Returns
-        what the driver must do, if anything."""
+    def receive(
+        self, key: str, msg: Message, nbytes: int, arrived_s: float | None = None
+    ) -> Event | None:
+        """A decoded message that arrived on ``key`` (``nbytes`` of payload; ``arrived_s``:
+        when [s, the realtime driver's monotonic clock]). The drone it is from (or for) is
+        the key's: a payload that names another is rejected. Returns what the driver must
+        do, if anything."""
         topic, src = keys.topic_of(key), keys.drone_of(key)
         if isinstance(msg, ControlMsg) and topic is Topic.CONTROL:
             self.meter.rx(Topic.CONTROL, key, nbytes)
@@ -180,7 +202,7 @@ class AgentCore:
                 return Event.SENSORS if msg.frame > self.frame else None
             self.reject(key, f"sensors of drone {msg.drone} on {key}")
         elif src != self.drone:
-            self._from_neighbour(key, msg, nbytes)
+            self._from_neighbour(key, msg, nbytes, arrived_s)
         return None
 
     def reject(self, key: str, why: str, out_of_bounds: bool = False) -> None:
@@ -205,21 +227,71 @@ class AgentCore:
             self.neighbours.forget(drone)
             self.states.pop(drone, None)
 
-    def _from_neighbour(self, key: str, msg: PvoMsg | PosesMsg | StateMsg, nbytes: int) -> None:
+    def _from_neighbour(
+        self, key: str, msg: AgentMessage, nbytes: int, arrived_s: float | None
+    ) -> None:
+        """A neighbour's message through the emulated network (:mod:`swarm_runtime.faults.
+        network`): throttled by its sender's rate cap, held back by the link's delay, or
+        delivered now."""
+        topic = _AGENT_TOPIC[type(msg)]
+        far = not isinstance(msg, StateMsg) and msg.frame > self.frame + FUTURE_FRAMES
+        if far and self.frame >= 0:
+            self.reject(key, f"frame {msg.frame}, this agent is at {self.frame}", True)
+            return
+        if self.network.active:
+            # lockstep: simulated time, the message sent at its frame; nobody waits for it
+            # (it comes at a later frame, or never); realtime: the receiver's clock
+            if self.realtime:
+                sent = time.monotonic() if arrived_s is None else arrived_s
+            else:
+                sent = msg.frame * self.scenario.dt_s
+                self._mark(topic, msg)
+            at = self.network.deliver_at(msg.drone, topic, msg.frame, nbytes, sent)
+            if at is None:
+                self.counters.throttled += 1
+                self._mark(topic, msg)
+                return
+            if at > sent:
+                self.counters.delayed += 1
+                self._held.hold(at, (key, msg, nbytes))
+                return
+        self._deliver(key, msg, nbytes)
+
+    def _mark(self, topic: Topic, msg: AgentMessage) -> None:
+        """Count ``msg`` as arrived for its frame: nobody waits for it any longer."""
+        if not isinstance(msg, StateMsg):
+            self._arrived.setdefault((topic, msg.frame), set()).add(msg.drone)
+
+    def release(self, now_s: float) -> int:
+        """Deliver the held messages due by ``now_s`` [s, the clock of ``receive``;
+        lockstep: simulated]; how many."""
+        due = self._held.due(now_s)
+        for key, msg, nbytes in due:
+            self._deliver(key, msg, nbytes)
+        return len(due)
+
+    def next_release(self) -> float | None:
+        """When the next held message is due [s], None if none is held."""
+        return self._held.next_at()
+
+    def _deliver(self, key: str, msg: AgentMessage, nbytes: int) -> None:
+        """A neighbour's message as the network delivers it. A message of a frame not
+        started yet waits for it; one of an earlier frame is late, but used: a late
+        increment amends the propagation, a late front end is brought forward."""
         topic = _AGENT_TOPIC[type(msg)]
         if not isinstance(msg, StateMsg):
-            if msg.frame > self.frame + FUTURE_FRAMES and self.frame >= 0:
-                self.reject(key, f"frame {msg.frame}, this agent is at {self.frame}", True)
-                return
             if msg.frame > self.frame:
                 self._keep_early(key, msg, nbytes)  # a frame this agent has not started
                 return
             if msg.frame < self.frame:
                 self.counters.late += 1
-                return
             # arrived, even if the injected loss drops it or its sender is quarantined:
             # nobody waits for a message that is not taken
-            self._arrived.setdefault((topic, msg.frame), set()).add(msg.drone)
+            self._mark(topic, msg)
+        newest = self._newest.get((msg.drone, topic), -1)
+        if msg.frame < newest:
+            self.counters.reordered += 1
+        self._newest[(msg.drone, topic)] = max(newest, msg.frame)
         if self.trust.quarantined(msg.drone, max(self.frame, 0)):
             self.counters.quarantined += 1
             return
@@ -228,7 +300,9 @@ class AgentCore:
             return
         self.meter.rx(topic, key, nbytes)
         if isinstance(msg, PvoMsg):
-            self.neighbours.on_pvo(msg)
+            amendment = self.neighbours.on_pvo(msg)
+            if amendment is not None:
+                self._amendments.append(amendment)
         elif isinstance(msg, PosesMsg):
             self.neighbours.on_poses(msg)
         else:
@@ -251,9 +325,14 @@ class AgentCore:
             raise RuntimeError(f"start() in phase {self.phase}: finish the frame first")
         self.sensors = msg
         self.phase = Phase.PVO
+        self._age_pvo[:] = -1
+        self._age_share[:] = -1
+        self.neighbours.on_own(msg.frame, msg.pvo)
+        if not self.realtime:  # what the emulated network delivers by this frame
+            self.release((msg.frame + 1e-6) * self.scenario.dt_s)
         future, self._future = self._future, []
         for key, early, nbytes in future:
-            self._from_neighbour(key, early, nbytes)
+            self._deliver(key, early, nbytes)
         return PvoMsg(frame=msg.frame, drone=self.drone, pvo=msg.pvo.copy())
 
     def waiting_for(self) -> Topic | None:
@@ -275,6 +354,7 @@ class AgentCore:
         if msg is None or self.phase is not Phase.PVO:
             raise RuntimeError(f"share() in phase {self.phase}: start a frame first")
         self.phase = Phase.POSES
+        self._amend()
         inp = self._frame_input(msg)
         try:
             fe = self.estimator.predict(inp)
@@ -299,9 +379,30 @@ class AgentCore:
         log.warning("agent %d frame %d: the %s failed (%s); the frame ends with the prior",
                     self.drone, self.frame, what, err)  # fmt: skip
 
+    def _age_ms(self, frame: int) -> int:
+        """The age at use of a message of ``frame`` [ms]: the frames since, and in
+        realtime the time since this frame's sensors."""
+        age = ((self.frame - frame) * self.scenario.dt_s + self.in_frame_s) * 1e3
+        return min(int(round(age)), MAX_AGE_MS)
+
+    def _amend(self) -> None:
+        """Apply the neighbours' late increments to the propagated state (out-of-sequence
+        odometry, :class:`agents.neighbours.Amendment`)."""
+        for a in self._amendments:
+            v = self.estimator.slot(a.drone)
+            gains = [self._gains[k][v] for k in range(a.frame, self.frame) if k in self._gains]
+            weight = float(np.prod(gains)) if v is not None else 1.0
+            self.estimator.amend(a.drone, a.correction, weight)
+            self._age_pvo[a.drone] = max(self._age_pvo[a.drone], self._age_ms(a.frame))
+        self._amendments = []
+
     def _frame_input(self, msg: SensorsMsg) -> FrameInput:
         n = self.scenario.n_drones
         dT_others, fresh = self.neighbours.increments(msg.frame)
+        now = self._age_ms(msg.frame)
+        used = fresh & (self._age_pvo < now)
+        used[self.drone] = False
+        self._age_pvo[used] = now
         ranges = np.full(n, np.nan)
         ids = msg.range_ids
         ok = (ids >= 0) & (ids < n) & (ids != self.drone)
@@ -333,8 +434,13 @@ class AgentCore:
         if due and not optimize:
             self.counters.pgo_skipped += 1
         ran = optimize and due
-        shares = tuple(_share(p) for p in self._credible(self.neighbours.shares(self.frame)))
-        est, ran = self._update(shares, ran)
+        shares = tuple(self._credible(self._current_shares()))
+        for sh in shares:
+            self._age_share[sh.share.src] = self._age_ms(self.frame - sh.age)
+        est, ran = self._update(tuple(sh.share for sh in shares), ran)
+        self._gains[self.frame] = self.estimator.gain
+        for old in [k for k in self._gains if k <= self.frame - AMEND_FRAMES]:
+            del self._gains[old]
         self.counters.frames += 1
         self.counters.quarantine = self.trust.count(self.frame)
         self.phase = Phase.IDLE
@@ -342,15 +448,47 @@ class AgentCore:
             del self._arrived[k]
         return FrameOutput(estimate=est, ran_pgo=ran)
 
-    def _credible(self, shares: list[PosesMsg]) -> list[PosesMsg]:
+    def _current_shares(self) -> list[_Aged]:
+        """The neighbours' latest front ends, at most ``MAX_SHARE_AGE`` frames old, each
+        brought to this frame (:func:`estimator.aging.bring_forward`)."""
+        out = []
+        for p in self.neighbours.shares(self.frame, MAX_SHARE_AGE):
+            age = self.frame - p.frame
+            sh: Share | None = _share(p)
+            if age > 0 and sh is not None:
+                sh = self._bring_forward(sh, p.frame, age)
+            if sh is not None:
+                out.append(_Aged(sh, age))
+        return out
+
+    def _bring_forward(self, sh: Share, frame: int, age: int) -> Share | None:
+        fe = self._front
+        if fe is None:
+            return None
+        slot = {int(j): k for k, j in enumerate(fe.ids)}
+        eye = np.eye(3)
+
+        def rotation(j: int) -> np.ndarray:
+            k = slot.get(j)
+            return eye if k is None else fe.T_prior[k, :3, :3]
+
+        return bring_forward(
+            sh,
+            age,
+            lambda j: self.neighbours.chain(j, frame, self.frame),
+            rotation,
+            self.estimator.config.noise,
+        )
+
+    def _credible(self, shares: list[_Aged]) -> list[_Aged]:
         """The neighbours' front ends without those grossly off this drone's own
         estimates (a strike against each of their senders)."""
         if self._front is None:
             return shares
-        keep, liars = credible_shares(self._front, shares)
+        _, liars = credible_shares(self._front, [a.share for a in shares])
         for drone in liars:
             self._strike(drone)
-        return keep
+        return [a for a in shares if a.share.src not in liars]
 
     def _update(self, shares: tuple[Share, ...], ran: bool) -> tuple[FrameEstimate, bool]:
         """The estimator's update; if it fails, or leaves a non-finite state, the frame
@@ -383,6 +521,8 @@ class AgentCore:
             latency_ms=latency_ms,
             comm=self.meter.take(),
             **{name: getattr(c, name) for name in TELEMETRY_COUNTERS},
+            pvo_age_ms=self._age_pvo.copy(),
+            share_age_ms=self._age_share.copy(),
         )
 
     def state_due(self) -> bool:
@@ -471,6 +611,14 @@ _TOPIC: dict[type, Topic] = {
     ControlMsg: Topic.CONTROL,
 }
 _WAITS = {Phase.PVO: Topic.PVO, Phase.POSES: Topic.POSES}
+
+
+@dataclass(frozen=True)
+class _Aged:
+    """A neighbour's front end brought to this frame, ``age`` frames old."""
+
+    share: Share
+    age: int
 
 
 def _share(p: PosesMsg) -> Share:

@@ -1,4 +1,12 @@
-"""Per-neighbour bookkeeping: recent odometry increments, freshness, last shared estimate."""
+"""Per-neighbour bookkeeping: odometry increments by frame, freshness, the latest share.
+
+Messages come whenever the network delivers them, in any order (:mod:`agents.core`): a
+neighbour's increment of frame k may come after this agent propagated frame k with the
+motion it held for the neighbour. The table keeps, for the last ``AMEND_FRAMES`` frames,
+what it used and what arrived, so a late increment becomes an *amendment* of the
+neighbour's propagated pose (:meth:`NeighbourTable.on_pvo`, out-of-sequence fusion): the
+held increment is swapped for the real one inside the chain of increments since.
+"""
 
 from __future__ import annotations
 
@@ -18,6 +26,7 @@ def pvo_to_pose(pvo: np.ndarray) -> np.ndarray:
 
 
 HOLD_WINDOW = 10  # increments averaged into the motion held while a neighbour is silent
+AMEND_FRAMES = 10  # a late increment at most this many frames old amends the estimate
 
 
 @dataclass
@@ -29,16 +38,32 @@ class Neighbour:
     noisy increment held for seconds would integrate its noise over and over). Increments
     are kept as they arrived, (6,) [rotvec rad, t m]; their poses are made once per frame,
     for every neighbour at once, not per message.
+
+    real: frame -> the increment that arrived (the last AMEND_FRAMES + HOLD_WINDOW frames).
+    used: frame -> the increment propagation used (the last AMEND_FRAMES frames).
     """
 
     drone: int
-    recent: list[np.ndarray] = field(default_factory=list)  # the last HOLD_WINDOW, oldest first
+    recent: list[np.ndarray] = field(default_factory=list)  # the last HOLD_WINDOW, by frame
     last_pvo_frame: int = -1
     share: PosesMsg | None = None
+    real: dict[int, np.ndarray] = field(default_factory=dict)
+    used: dict[int, np.ndarray] = field(default_factory=dict)
 
     def stale_frames(self, frame: int) -> int:
         """Frames since the last increment arrived (0 = fresh this frame)."""
         return frame - self.last_pvo_frame if self.last_pvo_frame >= 0 else frame + 1
+
+
+@dataclass(frozen=True)
+class Amendment:
+    """Neighbour ``drone``'s increment of ``frame`` came after propagation used a held one:
+    right-multiply its propagated pose by ``correction`` (4, 4), inv(U) inv(u) r U, with u
+    the held increment, r the real one and U the chain of the increments used since."""
+
+    drone: int
+    frame: int
+    correction: np.ndarray
 
 
 class NeighbourTable:
@@ -48,12 +73,31 @@ class NeighbourTable:
         self.n = n
         self.self_id = self_id
         self.table = {j: Neighbour(j) for j in range(n) if j != self_id}
+        self.propagated = -1  # the last frame :meth:`increments` was asked for
+        self.own: dict[int, np.ndarray] = {}  # frame -> this drone's own increment (6,)
 
-    def on_pvo(self, msg: PvoMsg) -> None:
+    def on_pvo(self, msg: PvoMsg) -> Amendment | None:
+        """Take a neighbour's increment; an :class:`Amendment` if propagation already
+        used a held one for its frame (at most ``AMEND_FRAMES`` old), else None."""
         nb = self.table.get(msg.drone)
-        if nb is not None and msg.frame > nb.last_pvo_frame:
-            nb.last_pvo_frame = msg.frame
-            nb.recent = [*nb.recent[-(HOLD_WINDOW - 1) :], np.asarray(msg.pvo, dtype=float)]
+        if nb is None or msg.frame in nb.real:
+            return None
+        pvo = np.asarray(msg.pvo, dtype=float)
+        nb.real[msg.frame] = pvo
+        nb.last_pvo_frame = max(nb.last_pvo_frame, msg.frame)
+        frames = sorted(nb.real)
+        for k in frames[: -(AMEND_FRAMES + HOLD_WINDOW)]:
+            del nb.real[k]
+        nb.recent = [nb.real[k] for k in frames[-HOLD_WINDOW:] if k in nb.real]
+        held = nb.used.get(msg.frame)
+        if held is None or msg.frame > self.propagated:
+            return None
+        nb.used[msg.frame] = pvo
+        chain = np.eye(4)  # the increments propagation used since (amended ones real)
+        for k in range(msg.frame + 1, self.propagated + 1):
+            chain = chain @ pvo_to_pose(nb.used.get(k, np.zeros(6)))
+        fix = np.linalg.inv(pvo_to_pose(held)) @ pvo_to_pose(pvo)
+        return Amendment(msg.drone, msg.frame, np.linalg.inv(chain) @ fix @ chain)
 
     def on_poses(self, msg: PosesMsg) -> None:
         nb = self.table.get(msg.drone)
@@ -65,22 +109,53 @@ class NeighbourTable:
         held still until it is heard again."""
         nb = self.table.get(drone)
         if nb is not None:
-            nb.recent, nb.share = [], None
+            nb.recent, nb.share, nb.real, nb.used = [], None, {}, {}
 
     def increments(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 4, 4) increments for ``frame`` (held where lost) and (N,) bool fresh."""
+        """(N, 4, 4) increments for ``frame`` (held where lost) and (N,) bool fresh; what
+        was used is kept for the amendments of :meth:`on_pvo`."""
         fresh = np.ones(self.n, dtype=bool)
         pvo = np.zeros((self.n, 6))  # the identity for us and for neighbours never heard
         for j, nb in self.table.items():
-            fresh[j] = nb.last_pvo_frame == frame
-            if nb.recent:
-                pvo[j] = nb.recent[-1] if fresh[j] else np.mean(nb.recent, axis=0)
+            got = nb.real.get(frame)
+            fresh[j] = got is not None
+            if got is not None:
+                pvo[j] = got
+            elif nb.recent:
+                pvo[j] = np.mean(nb.recent, axis=0)
+            nb.used[frame] = pvo[j]
+            for k in [k for k in nb.used if k <= frame - AMEND_FRAMES]:
+                del nb.used[k]
+        self.propagated = frame
         return pvo_to_pose(pvo), fresh
 
-    def shares(self, frame: int) -> list[PosesMsg]:
-        """Neighbours' front-end outputs of ``frame`` (older ones are not used)."""
+    def on_own(self, frame: int, pvo: np.ndarray) -> None:
+        """This drone's own increment of ``frame`` (6,), for bringing shares forward."""
+        self.own[frame] = np.asarray(pvo, dtype=float)
+        for k in [k for k in self.own if k <= frame - AMEND_FRAMES]:
+            del self.own[k]
+
+    def chain(self, drone: int, since: int, upto: int) -> np.ndarray | None:
+        """(4, 4) ``drone``'s motion from frame ``since`` to ``upto`` (the product of its
+        increments since+1 .. upto, in its body frame at ``since``); None where one of them
+        is not known (older than the table keeps)."""
+        T = np.eye(4)
+        for k in range(since + 1, upto + 1):
+            if drone == self.self_id:
+                inc = self.own.get(k)
+            else:
+                nb = self.table.get(drone)
+                inc = None if nb is None else (nb.real.get(k) if k in nb.real else nb.used.get(k))
+            if inc is None:
+                return None
+            T = T @ pvo_to_pose(inc)
+        return T
+
+    def shares(self, frame: int, max_age: int = 0) -> list[PosesMsg]:
+        """Neighbours' latest front-end outputs of ``frame`` or up to ``max_age`` frames
+        before it (older ones are not used)."""
         out = [nb.share for nb in self.table.values() if nb.share is not None]
-        return [s for s in out if s.frame == frame]
+        return [s for s in out if frame - max_age <= s.frame <= frame]
 
     def stale_count(self, frame: int, after: int) -> int:
         return sum(nb.stale_frames(frame) > after for nb in self.table.values())

@@ -21,8 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estimator.consistency import range_innovations, share_disagreement
-from estimator.local import FrontEnd
-from swarm_runtime.wire import PosesMsg
+from estimator.local import FrontEnd, Share
 
 GROSS_SIGMAS = 10.0  # a disagreement beyond this many standard deviations is a strike
 STRIKES = 3  # this many strikes ...
@@ -67,20 +66,21 @@ def gross_odometry(fe: FrontEnd, fresh: np.ndarray, sigma_m: float) -> list[int]
     return [int(fe.ids[p]) for p in gross if fresh[fe.ids[p]]]
 
 
-def credible_shares(fe: FrontEnd, shares: list[PosesMsg]) -> tuple[list[PosesMsg], list[int]]:
-    """The shares whose observed targets agree with this drone's own front end ``fe``
-    (median within GROSS_SIGMAS), and the senders (drone ids) of the others."""
+def credible_shares(fe: FrontEnd, shares: list[Share]) -> tuple[list[Share], list[int]]:
+    """The shares (brought to ``fe``'s frame) whose observed targets agree with this
+    drone's own front end ``fe`` (median within GROSS_SIGMAS), and the senders (drone
+    ids) of the others."""
     slot = {int(j): k for k, j in enumerate(fe.ids)}
     var_r = np.trace(fe.cov[:, :3, :3], axis1=1, axis2=2) / 3.0
     keep, liars = [], []
     for p in shares:
-        seen = p.observed if p.observed.size else np.zeros(p.ids.size, dtype=bool)
+        seen = p.observed
         dst = np.array([slot.get(int(j), -1) for j in p.ids[seen]], dtype=np.int64)
         g = share_disagreement(
-            fe.T_prior, fe.var_t, var_r, slot[p.drone], dst, p.t[seen], p.var[seen]
+            fe.T_prior, fe.var_t, var_r, slot[p.src], dst, p.t[seen], p.var[seen]
         )
         if g > GROSS_SIGMAS:
-            liars.append(p.drone)
+            liars.append(p.src)
         else:
             keep.append(p)
     return keep, liars

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estimator.geometry import make_pose
+from estimator.geometry import make_pose, pose_from_rotvec, rotvec_of
 from estimator.kalman import kalman_update
 from estimator.matching.base import Matcher, MatchInput, MatchResult
 from estimator.pgo.factors import DetectionFactors, PairRangeFactors, RangeFactors, ShareFactors
@@ -193,6 +193,8 @@ class LocalEstimator:
         self._slot = np.full(n, -1, dtype=np.int64)  # drone id -> variable index, -1 = self
         self._slot[self.others] = np.arange(self.others.size)
         self._front: FrontEnd | None = None
+        # (P,) position variance after / before the last frame's update, in [0, 1]
+        self.gain = np.ones(self.others.size)
 
     def reset(self, T_i_j: np.ndarray, var_t: np.ndarray, var_r: np.ndarray) -> None:
         """Restart from new poses (N, 4, 4) and variances (N,) [m^2], (N,) [rad^2]."""
@@ -310,13 +312,36 @@ class LocalEstimator:
             cov[m, :, 3:] = 0.0
             cov[m, 3:, 3:] = fe.match.variance[m, None, None] * np.eye(3)
             joint = None if joint is None else block_diagonal(cov)  # matches replace priors
-        return self._keep(T, cov, joint, fe.match)
+        out = self._keep(T, cov, joint, fe.match)
+        self.gain = np.clip(self.var_t / np.maximum(fe.var_t, MIN_VAR_M2), 0.0, 1.0)
+        return out
 
     def fall_back(self, fe: FrontEnd) -> FrameEstimate:
         """End the frame of ``fe`` with its propagated prior alone, as if nothing had been
         measured (what an agent does when the frame's PGO or update failed)."""
         self._front = None
+        self.gain = np.ones(self.others.size)
         return self._keep(fe.T_prior.copy(), fe.cov.copy(), fe.cov_joint, fe.match)
+
+    def amend(self, drone: int, correction: np.ndarray, weight: float = 1.0) -> None:
+        """Right-multiply neighbour ``drone``'s pose by ``weight`` of ``correction`` (4, 4;
+        its rotation vector and translation scaled), a change of the neighbour's own
+        motion since the state's frame was propagated (a late odometry increment replacing
+        the one held for it: :class:`agents.neighbours.Amendment`).
+
+        ``weight``: the part of the error the updates since have not removed; for a
+        Kalman update, the error after it is (I - K H) times the error before, and for
+        an isotropic variance that factor is the ratio of the variances after and before
+        (:attr:`gain`), so the weight of a correction k frames old is the product of the
+        k + 1 ratios since. The covariance is kept: the held increment's extra noise stays
+        as a margin."""
+        v = self._variable(drone)
+        if v is None:
+            return
+        C = np.asarray(correction, dtype=float)
+        if weight != 1.0:
+            C = pose_from_rotvec(weight * rotvec_of(C), weight * C[:3, 3])
+        self.T[v] = self.T[v] @ C
 
     def finite(self) -> bool:
         """Whether the state (poses and covariances) holds only finite numbers."""
@@ -387,6 +412,11 @@ class LocalEstimator:
             if self._ego_on
             else None,
         )
+
+    def slot(self, drone: int) -> int | None:
+        """The index of neighbour ``drone`` in the state's (P, ...) arrays; None for the
+        observer itself or an unknown id."""
+        return self._variable(drone)
 
     def _variable(self, drone: int) -> int | None:
         """The variable index of a neighbour's drone id; None for us or an unknown id."""

@@ -12,6 +12,10 @@ topic_loss                                       (``AgentCore.receive``: pvo, po
 link_loss                                        a seeded draw per (src, dst, topic, frame)
 burst (G.-E.)
 partitions
+delay              faults/network.py             at the receiving agent's door, after the
+topic_delay                                      rate cap and before the loss: held until
+link_delay                                       sent + delay (lockstep: the first frame at
+rate_cap                                         or after; realtime: wall time)
 camera_blackouts   faults/sensors.py             by the simulator, to each frame's sensors
 fake_bursts                                      (``World.frames``)
 uwb_faults
@@ -39,6 +43,7 @@ class FaultKind:
 _LINK = "swarm_runtime.faults.links"
 _SENSORS = "swarm_runtime.faults.sensors"
 _MEMBERSHIP = "swarm_runtime.faults.membership"
+_NETWORK = "swarm_runtime.faults.network"
 _DOOR = "agents.core.AgentCore.receive"
 _WORLD = "swarm_runtime.world.simulator.World.frames"
 _SUPERVISOR = "swarm_runtime.run.supervisor.Supervisor.tick"
@@ -50,6 +55,10 @@ FAULTS = (
     FaultKind("link_loss", _LINK, _DOOR),
     FaultKind("burst", _LINK, _DOOR),
     FaultKind("partitions", _LINK, _DOOR),
+    FaultKind("delay", _NETWORK, _DOOR),
+    FaultKind("topic_delay", _NETWORK, _DOOR),
+    FaultKind("link_delay", _NETWORK, _DOOR),
+    FaultKind("rate_cap", _NETWORK, _DOOR),
     FaultKind("camera_blackouts", _SENSORS, _WORLD),
     FaultKind("fake_bursts", _SENSORS, _WORLD),
     FaultKind("uwb_faults", _SENSORS, _WORLD),

@@ -79,7 +79,9 @@ class Latency(_Doc):
 
 class Reliability(_Doc):
     """Per agent: restarts, swarm messages sent and delivered, and each telemetry counter
-    under its metrics key (cumulative: the last value; levels: frames above 0), frames."""
+    under its metrics key (cumulative: the last value; levels: frames above 0), frames,
+    and the age at use of the neighbours' messages [ms]: ``age_p50_ms``, ``age_p99_ms``
+    (odometry increments and front ends together), ``pvo_age_*`` and ``share_age_*``."""
 
     per_agent: dict[str, dict[str, int]]
 
@@ -208,9 +210,12 @@ def _frame_metrics(frames: Table | None) -> dict[str, Any]:
     return out
 
 
-def _reliability(info: RunInfo, comm: Table | None, frames: Table | None) -> dict[str, Any]:
+def _reliability(
+    info: RunInfo, comm: Table | None, frames: Table | None, ages: Table | None = None
+) -> dict[str, Any]:
     """Per agent: swarm messages sent / delivered, each telemetry counter (dropped by
-    injected faults, rejected as malformed, arrived late, ...), restarts, frames."""
+    injected faults, rejected as malformed, arrived late, ...), restarts, frames, ages
+    at use."""
     out: dict[str, Any] = {}
     for a in range(info.drones):
         row: dict[str, Any] = {"restarts": int(info.restarts.get(str(a), 0))}
@@ -222,8 +227,31 @@ def _reliability(info: RunInfo, comm: Table | None, frames: Table | None) -> dic
             mine = frames["agent"].astype(np.int64) == a
             row |= _counters(frames, mine)
             row["frames"] = int(np.count_nonzero(mine))
+        if ages is not None:
+            row |= _ages(ages, a)
         out[str(a)] = row
     return {"per_agent": out}
+
+
+def _ages(ages: Table, agent: int) -> dict[str, int]:
+    """Agent ``agent``'s p50 and p99 age at use [ms] of its neighbours' messages (rows of
+    ages.csv: messages by topic and age), all of them and by topic."""
+    mine = ages["agent"].astype(np.int64) == agent
+    out: dict[str, int] = {}
+    for prefix, topics in (
+        ("age", ("pvo", "poses")),
+        ("pvo_age", ("pvo",)),
+        ("share_age", ("poses",)),
+    ):
+        sel = mine & np.isin(ages["topic"], topics)
+        if not sel.any():
+            continue
+        order = np.argsort(ages["age_ms"][sel], kind="stable")
+        age, count = ages["age_ms"][sel][order], ages["count"][sel][order]
+        cum = np.cumsum(count) / count.sum()
+        for q in (50, 99):
+            out[f"{prefix}_p{q}_ms"] = int(age[np.searchsorted(cum, q / 100 - 1e-12)])
+    return out
 
 
 def _counters(frames: Table, mine: np.ndarray) -> dict[str, int]:
@@ -263,7 +291,7 @@ def compute_metrics(data: RunData) -> RunMetrics:
         "match": _match_metrics(info, est),
         "comm": _comm_metrics(info, data.comm, covered_s),
         **_frame_metrics(data.frames),
-        "reliability": _reliability(info, data.comm, data.frames),
+        "reliability": _reliability(info, data.comm, data.frames, data.ages),
         "wall_s": wall,
         "realtime_factor": covered_s / wall if wall is not None and wall > 0 else None,
         "frames_finished": info.frames_finished,

@@ -33,6 +33,7 @@ ESTIMATE_COLUMNS = (
 )  # fmt: skip
 COMM_COLUMNS = ("second", "agent", "tx_bytes", "tx_msgs", "rx_bytes", "rx_msgs")
 FRAME_COLUMNS = ("frame", "agent", "latency_ms")
+AGE_COLUMNS = ("agent", "age_ms", "count")
 COUNTER_COLUMNS = tuple(str(spec.column) for spec in counters(TelemetryMsg).values())
 
 Table = dict[str, np.ndarray]
@@ -68,6 +69,7 @@ class RunData:
     estimates: Table
     comm: Table | None
     frames: Table | None
+    ages: Table | None = None  # ages.csv: messages by age at use (older runs: none)
 
 
 def _read_run_info(run_dir: Path) -> RunInfo:
@@ -191,6 +193,9 @@ def load_run(run_dir: Path) -> RunData:
         estimates=estimates,
         comm=_optional_table(run_dir / "comm.csv", COMM_COLUMNS, ("topic",)),
         frames=_frames_table(run_dir / "frames.csv"),
+        ages=_optional_table(run_dir / "ages.csv", AGE_COLUMNS, ("topic",))
+        if (run_dir / "ages.csv").is_file()
+        else None,
     )
 
 

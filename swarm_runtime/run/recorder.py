@@ -46,6 +46,8 @@ ESTIMATE_COLUMNS = [
 COMM_COLUMNS = ["second", "agent", "topic", "tx_bytes", "tx_msgs", "rx_bytes", "rx_msgs"]
 COUNTERS = tuple(counters(TelemetryMsg).items())  # name -> declaration (with its column)
 FRAME_COLUMNS = ["frame", "agent", "latency_ms", *(str(spec.column) for _, spec in COUNTERS)]
+AGE_COLUMNS = ["agent", "topic", "age_ms", "count"]
+AGE_FIELDS = (("pvo", "pvo_age_ms"), ("poses", "share_age_ms"))  # topic, telemetry field
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
@@ -101,6 +103,7 @@ class Recorder:
         self._expected = expected_agents(scenario)  # frame -> drones that should
         self._finished: set[int] = set()  # frames every expected drone reported
         self.duplicates = 0  # telemetry of a (frame, drone) already recorded
+        self._ages: dict[tuple[int, str, int], int] = defaultdict(int)  # -> messages
         self.last_frames: dict[int, int] = {}  # drone -> the newest frame it reported
         self.last_rpe: float = float("nan")
         self._sq_err = 0.0
@@ -148,6 +151,10 @@ class Recorder:
         if msg.frame < len(self._expected) and self._expected[msg.frame] <= done:
             self._finished.add(msg.frame)
         self.last_frames[msg.drone] = max(msg.frame, self.last_frames.get(msg.drone, -1))
+        for topic, name in AGE_FIELDS:
+            for age in getattr(msg, name):
+                if age >= 0:
+                    self._ages[(msg.drone, topic, int(age))] += 1
         if msg.frame in self._truth:
             self._write(msg)
         else:
@@ -217,6 +224,9 @@ class Recorder:
     def close(self, wall_s: float, finished: bool, extra: dict[str, Any] | None = None) -> None:
         """Flush everything and finalize run.json."""
         self._flush_comm(10**9)
+        ages = self._open("ages.csv", AGE_COLUMNS)
+        for (agent, topic, age), count in sorted(self._ages.items()):
+            ages.writerow([agent, topic, age, count])
         for f in self._files:
             f.close()
         self.info.update({"wall_s": round(wall_s, 3), "finished": finished})

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
@@ -17,6 +17,34 @@ class LinkLossOverride(Model):
     dst: DroneId
     packet_loss: Probability
     topic: Literal["pvo", "poses"] | None = None
+
+
+class DelayModel(Model):
+    """One-way delay of a message: ``mean_ms`` plus a normal jitter of standard deviation
+    ``jitter_ms``, never below zero. Messages of one link overtake each other where the
+    jitter exceeds their spacing (reordering follows from the jitter, it is not forced)."""
+
+    mean_ms: NonNegFloat = 0.0
+    jitter_ms: NonNegFloat = 0.0
+
+
+class LinkDelayOverride(DelayModel):
+    """The delay of one directed link ``src -> dst`` (optionally one topic)."""
+
+    src: DroneId
+    dst: DroneId
+    topic: Literal["pvo", "poses", "state"] | None = None
+
+
+class RateCap(Model):
+    """A rate cap per sending agent: a token bucket of ``burst_bytes`` refilled at
+    ``bytes_per_s``; what finds no token waits in a queue of at most ``queue_bytes``, and
+    what does not fit is dropped (counted as throttled). Sizes are wire bytes (payload +
+    the meter's per-message overhead)."""
+
+    bytes_per_s: Annotated[float, Field(gt=0.0)]
+    burst_bytes: Annotated[float, Field(gt=0.0)] = 1000.0
+    queue_bytes: NonNegFloat = 4000.0
 
 
 class BurstLoss(Model):
@@ -93,6 +121,17 @@ class FaultsConfig(Model):
     )
     link_loss: tuple[LinkLossOverride, ...] = ()
     burst: BurstLoss | None = None
+    delay: DelayModel = Field(
+        default_factory=DelayModel,
+        description="one-way delay of every agent-to-agent message (mean plus jitter) [ms]",
+    )
+    topic_delay: dict[Literal["pvo", "poses", "state"], DelayModel] = Field(
+        default_factory=dict, description="per-topic delay (replaces delay)"
+    )
+    link_delay: tuple[LinkDelayOverride, ...] = ()
+    rate_cap: RateCap | None = Field(
+        default=None, description="a rate cap on what each agent sends (a token bucket)"
+    )
     partitions: tuple[Partition, ...] = ()
     camera_blackouts: tuple[CameraBlackout, ...] = ()
     fake_bursts: tuple[FakeBurst, ...] = ()

@@ -69,6 +69,7 @@ class Scenario(Model):
     def _ids_in_range(self) -> Scenario:
         n, f = self.formation.drones, self.faults
         ids = [i for o in f.link_loss for i in (o.src, o.dst)]
+        ids += [i for o in f.link_delay for i in (o.src, o.dst)]
         ids += [d for c in f.camera_blackouts for d in c.drones]
         ids += [d for p in f.partitions for g in p.groups for d in g]
         ids += [c.drone for c in f.crashes] + [j.drone for j in f.late_joins]

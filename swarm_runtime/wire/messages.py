@@ -66,6 +66,7 @@ MAX_STEP_M = 100.0  # [m] one frame's translation (1 km/s at 10 Hz)
 MAX_VAR_M2 = 1e6  # [m^2] a position variance (1 km standard deviation)
 MAX_TIME_S = 1e7  # [s] simulated time (about 115 days)
 MAX_LATENCY_MS = 1e7  # [ms]
+MAX_AGE_MS = 32_767  # [ms] ages at use are reported up to this (int16)
 # each component of a rotation vector of norm <= pi, with room for the compact yaw's
 # rounding (2**-13 rad) and float32's [rad]
 ANGLE_MAX = float(np.pi) + 1e-3
@@ -242,6 +243,29 @@ class TelemetryMsg:
         "neighbours quarantined now",
         COUNT, column="quarantine", metric="quarantine_frames", level=True, default=0,
         optional=True,
+    )  # fmt: skip
+    delayed: int = declare(
+        "messages the emulated network held back, faults.delay (cumulative)",
+        COUNT, column="delayed", metric="delayed", default=0, optional=True,
+    )  # fmt: skip
+    reordered: int = declare(
+        "messages delivered after a later one of the same sender and topic (cumulative)",
+        COUNT, column="reordered", metric="reordered", default=0, optional=True,
+    )  # fmt: skip
+    throttled: int = declare(
+        "messages the sender's emulated rate cap dropped, faults.rate_cap (cumulative)",
+        COUNT, column="throttled", metric="throttled", default=0, optional=True,
+    )  # fmt: skip
+    pvo_age_ms: np.ndarray = declare(
+        "int, age at use of the newest odometry increment of each j used this frame "
+        "(fresh or amending), -1 = none",
+        Array(("N?",), I16, lo=-1, hi=MAX_AGE_MS), "ms", shape=("N?",), optional=True,
+        factory=lambda: np.zeros(0, dtype=np.int64),
+    )  # fmt: skip
+    share_age_ms: np.ndarray = declare(
+        "int, age at use of each j's front end used this frame, -1 = none",
+        Array(("N?",), I16, lo=-1, hi=MAX_AGE_MS), "ms", shape=("N?",), optional=True,
+        factory=lambda: np.zeros(0, dtype=np.int64),
     )  # fmt: skip
 
 
