@@ -11,8 +11,12 @@ from swarm_runtime.process import one_blas_thread
 one_blas_thread()  # before numpy is imported (swarm_runtime.process)
 
 import argparse
+import contextlib
 import logging
+import os
 import sys
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from swarm_runtime.errors import LaunchError, ScenarioError
@@ -74,11 +78,33 @@ def agent_main(args: argparse.Namespace) -> int:
     )
     try:
         stats = Path(args.stats_out) if args.stats_out else None
-        run_agent(scenario, args.id, session, args.run_id, rejoin=args.rejoin, stats_out=stats)
+        with _profiled(args.id):
+            run_agent(scenario, args.id, session, args.run_id, args.rejoin, stats)
     except LaunchError as err:
         print(f"error: {err}", file=sys.stderr)
         return 3
     return 0
+
+
+@contextlib.contextmanager
+def _profiled(drone: int) -> Iterator[None]:
+    """With ``SWARM_PROFILE=DIR`` in the environment: profile the agent's main thread by
+    its CPU time (``time.thread_time``: waits cost nothing) into DIR/agent-<id>.prof, for
+    ``python -m pstats``. A developer's tool; off otherwise."""
+    out = os.environ.get("SWARM_PROFILE")
+    if not out:
+        yield
+        return
+    import cProfile
+
+    prof = cProfile.Profile(time.thread_time)
+    prof.enable()
+    try:
+        yield
+    finally:
+        prof.disable()
+        Path(out).mkdir(parents=True, exist_ok=True)
+        prof.dump_stats(str(Path(out) / f"agent-{drone}.prof"))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -25,7 +25,8 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from agents.core import AgentCore, AgentCounters, Event, Phase
+from agents.core import MAX_SHARE_AGE, AgentCore, AgentCounters, Event, Phase
+from agents.neighbours import AMEND_FRAMES
 from agents.pacing import PgoPacer
 from agents.rehearsal import rehearse
 from swarm_runtime.errors import MessageError
@@ -34,6 +35,7 @@ from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, open_sessio
 from swarm_runtime.process import ParentWatch, stop_on_signal, tune_allocator
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import Message, SensorsMsg, decode, encode, keys
+from swarm_runtime.wire.codec import peek_frame
 from swarm_runtime.wire.fields import BoundsError
 from swarm_runtime.wire.keys import LOAD_TOPICS, Topic
 
@@ -133,9 +135,7 @@ class Agent:
             held = self.core.next_release() if self.core.realtime else None
             if held is not None:
                 wait = min(wait, held - now)
-            item = self.bus.get(min(max(wait, 0.0), 0.5))
-            if item is not None:
-                self._dispatch(item)
+            self._take(self.bus.drain(min(max(wait, 0.0), 0.5)))
             if held is not None:
                 self.core.release(time.monotonic())  # the emulated network's delivery
             self._advance()
@@ -144,8 +144,50 @@ class Agent:
         while self.core.phase is not Phase.IDLE:  # the end came mid-frame: finish it
             self._finish_phase(force=True)
 
-    def _dispatch(self, item: Inbound) -> None:
-        """Decode and hand one sample to the core's door; act on what it asks."""
+    def _take(self, items: list[Inbound]) -> None:
+        """A batch of samples (all that were queued): the neighbours' messages first, then
+        the frames' sensors, oldest first. In realtime, a frame whose sensors come with
+        a newer frame's is coasted (:meth:`_dispatch`): the agent sheds its detections
+        to catch up. Messages too old to be used are counted late and not decoded
+        (:meth:`_useful`)."""
+        sensors = [it for it in items if it.topic == Topic.SENSORS]
+        target = max([self.core.frame, *(peek_frame(it.payload) or -1 for it in sensors)])
+        for it in self._useful([it for it in items if it.topic != Topic.SENSORS], target):
+            self._dispatch(it)
+        for k, it in enumerate(sensors):
+            self._dispatch(it, coast=self.core.realtime and k < len(sensors) - 1)
+
+    def _useful(self, items: list[Inbound], now: int) -> list[Inbound]:
+        """``items`` without those that cannot be used any more by frame ``now`` (the
+        newest frame whose sensors came): an increment older than the amendments reach
+        (``AMEND_FRAMES``), a front end older than ``MAX_SHARE_AGE`` or, of one
+        neighbour's front ends of frames before ``now``, all but the newest. Those are
+        counted late, without being decoded (one peek at their frame)."""
+        if now < 0:
+            return items
+        newest: dict[str, int] = {}
+        frames = []
+        for it in items:
+            f = peek_frame(it.payload) if it.topic in (Topic.PVO, Topic.POSES) else None
+            frames.append(f)
+            if f is not None and it.topic == Topic.POSES:
+                newest[it.key] = max(f, newest.get(it.key, f))
+        keep = []
+        for it, f in zip(items, frames, strict=True):
+            old = f is not None and (
+                f < now - (AMEND_FRAMES if it.topic == Topic.PVO else MAX_SHARE_AGE)
+                or (it.topic == Topic.POSES and f < min(now, newest[it.key]))
+            )
+            if old:
+                self.counters.late += 1
+            else:
+                keep.append(it)
+        return keep
+
+    def _dispatch(self, item: Inbound, coast: bool = False) -> None:
+        """Decode and hand one sample to the core's door; act on what it asks
+        (``coast``: a frame's sensors that a newer frame's follow: start the frame, shed
+        its detections and finish it at once)."""
         try:
             msg = decode(item.payload)
         except MessageError as err:
@@ -154,6 +196,10 @@ class Agent:
         event = self.core.receive(item.key, msg, len(item.payload), item.arrived or None)
         if event is Event.SENSORS and isinstance(msg, SensorsMsg):
             self._start_frame(msg, item.arrived or time.monotonic())
+            if coast and self.core.phase is Phase.PVO:
+                self.core.in_frame_s = self._in_frame()
+                self.core.skip_share()
+                self._publish_estimate(optimize=False)
         elif event is Event.END:
             self.stop.set()
 
@@ -162,6 +208,8 @@ class Agent:
         if self.core.phase is not Phase.IDLE:  # a new frame before this one finished
             self.counters.deadline_misses += 1
             self._cut_short = True
+        if self.core.phase is Phase.PVO and self.core.realtime:
+            self.core.skip_share()  # behind: the frame's detections are shed
         while self.core.phase is not Phase.IDLE:
             self._finish_phase(force=True, behind=True)
         self._t_start = time.perf_counter()
@@ -349,6 +397,8 @@ def run_agent(
     if not 0 <= drone < scenario.n_drones:
         raise ValueError(f"drone id {drone} outside [0, {scenario.n_drones}) of the scenario")
     tune_allocator()  # numpy's 100 kB - 2 MB temporaries from the heap, not mmap
+    if scenario.mode == "realtime" and scenario.network.realtime_nice:
+        os.nice(scenario.network.realtime_nice)  # the simulated sensors and radio first
     stop_requested = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, stop_on_signal(stop_requested))

@@ -113,6 +113,7 @@ class AgentCounters:
     delayed: int = 0  # messages the emulated network held back (faults.delay)
     reordered: int = 0  # messages delivered after a later one of the same sender and topic
     throttled: int = 0  # messages the sender's emulated rate cap dropped (faults.rate_cap)
+    coasted: int = 0  # realtime frames finished without their detections: the agent behind
 
 
 @dataclass(frozen=True)
@@ -373,6 +374,20 @@ class AgentCore:
             observed=fe.match.matched.copy(),
             ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
         )
+
+    def skip_share(self) -> None:
+        """Leave the PVO phase without matching or sharing: a realtime agent behind (a
+        newer frame's sensors are here) sheds the frame's detections. The neighbours'
+        motion (the increments that came) still propagates them and :meth:`finish` still
+        fuses the frame's UWB ranges; nothing is published for the frame but its PVO."""
+        msg = self.sensors
+        if msg is None or self.phase is not Phase.PVO:
+            raise RuntimeError(f"skip_share() in phase {self.phase}: start a frame first")
+        self.phase = Phase.POSES
+        self._amend()
+        inp = self._frame_input(msg)
+        self._front = self.estimator.predict(replace(inp, bearings=np.zeros((0, 3))))
+        self.counters.coasted += 1
 
     def _failed(self, what: str, err: Exception) -> None:
         self.counters.failures += 1

@@ -219,6 +219,23 @@ class Bus:
             self._pending[item.topic] = max(0, self._pending.get(item.topic, 0) - 1)
         return item
 
+    def drain(self, timeout_s: float, most: int = 4096) -> list[Inbound]:
+        """Every sample queued now, oldest first (at most ``most``), waiting up to
+        ``timeout_s`` for the first: one wake-up for a burst of samples, not one each."""
+        first = self.get(timeout_s)
+        if first is None:
+            return []
+        out = [first]
+        while len(out) < most:
+            try:
+                out.append(self.inbox.get_nowait())
+            except queue.Empty:
+                break
+        with self._pending_lock:
+            for item in out[1:]:
+                self._pending[item.topic] = max(0, self._pending.get(item.topic, 0) - 1)
+        return out
+
     def pending(self, topic: str) -> int:
         """Samples labelled ``topic`` received and not yet taken by :meth:`get`."""
         with self._pending_lock:

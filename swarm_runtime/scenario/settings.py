@@ -177,6 +177,17 @@ class NetworkConfig(Model):
             "never skips"
         ),
     )
+    realtime_nice: Annotated[int, Field(ge=0, le=19)] = Field(
+        default=5,
+        description=(
+            "realtime: each agent lowers its own scheduling priority by this niceness, so "
+            "the world, the router and the recorder, which stand in for the drones' "
+            "sensors and radio, keep their rate when the agents want more CPU than the "
+            "machine has (the agents then fall behind and shed work, agents/agent.py; "
+            "measured on 2 cores at 16 drones without it: the world published at 0.7 x "
+            "its rate). 0: as the launcher"
+        ),
+    )
     encoding: WireEncoding = Field(
         default=WireEncoding.COMPACT,
         description=(

@@ -160,6 +160,21 @@ def _unpack_fields(lay: _Layout, f: list[Any]) -> dict[str, Any]:
     return values
 
 
+def peek_frame(payload: bytes) -> int | None:
+    """The frame a payload says it describes (its first field after the head), without
+    decoding it; None if it has none or is not a message (:func:`decode` says why)."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        return None
+    try:
+        f = msgpack.unpackb(payload, raw=False, max_bin_len=MAX_PAYLOAD_BYTES)
+    except Exception:  # msgpack raises several unrelated types
+        return None
+    if not isinstance(f, list) or len(f) <= _HEAD:
+        return None
+    frame = f[_HEAD]
+    return frame if isinstance(frame, int) and not isinstance(frame, bool) else None
+
+
 def decode(payload: bytes, expect: type | None = None) -> Message:
     """Decode and validate wire bytes; ``expect`` restricts the accepted message type."""
     f = _unpacked(payload)

@@ -139,11 +139,16 @@ def _pack_poses(msg: PosesMsg) -> list[Any]:
 def _unpack_poses(f: list[Any]) -> dict[str, Any]:
     ids = _mask_ids(f[0])
     k = ids.size
-    observed = qz.flags_of_mask(check_int(f[1], "observed mask", 0, 2**k - 1), k)
-    step, m = _step(f[2]), int(observed.sum())
+    rows = qz.bits_of(check_int(f[1], "observed mask", 0, 2**k - 1))
+    step, m = _step(f[2]), len(rows)
+    observed = np.zeros(k, dtype=bool)
     t, var = np.full((k, 3), np.nan), np.full(k, np.nan)
-    t[observed] = _packed(f[3], 3 * m, "t", partial(qz.unpack_positions, step=step)).reshape(m, 3)
-    var[observed] = qz.var_of_u8(array_of(f[4], U8, (m,), "var"))
+    t_obs = _packed(f[3], 3 * m, "t", partial(qz.unpack_positions, step=step))
+    var_obs = qz.var_of_u8(array_of(f[4], U8, (m,), "var"))
+    if m:
+        observed[rows] = True
+        t[rows] = t_obs.reshape(m, 3)
+        var[rows] = var_obs
     ranges = _packed(f[5], k, "ranges_m", partial(qz.unpack_ranges, step=step))
     return {"ids": ids, "t": t, "var": var, "observed": observed, "ranges_m": ranges}
 

@@ -136,23 +136,46 @@ class BoundsError(MessageError):
 
 
 def check_bounds(cls: type, msg: Any) -> None:
-    """Raise :class:`BoundsError` if a value of ``msg`` is outside its declared bound."""
+    """Raise :class:`BoundsError` if a value of ``msg`` is outside its declared bound.
+
+    NaN is left to the codecs (which refuse it where a value must be given); a float
+    array's extremes are taken ignoring NaN (``fmin`` / ``fmax``), so one NaN cannot hide
+    an out-of-bounds value beside it."""
     bounded = _BOUNDED.get(cls)
-    for name, spec in _bounded(cls) if bounded is None else bounded:
+    for name, spec, lo, hi in _bounded(cls) if bounded is None else bounded:
         value = getattr(msg, name)
-        lo, hi = spec.bound  # type: ignore[misc]
-        a = np.asarray(value, dtype=float)
-        if a.size and bool(np.any((a < lo) | (a > hi))):
-            raise BoundsError(f"{name} holds values outside [{lo}, {hi}] {spec.unit}".rstrip())
+        if lo is None:  # per-element bounds
+            a = np.asarray(value, dtype=float)
+            bad = a.size and bool(np.any((a < spec.bound[0]) | (a > spec.bound[1])))  # type: ignore[index]
+        elif isinstance(value, np.ndarray):
+            if not value.size:
+                continue
+            if value.dtype.kind == "f":
+                bad = np.fmin.reduce(value, axis=None) < lo or np.fmax.reduce(value, axis=None) > hi
+            else:
+                bad = value.min() < lo or value.max() > hi
+        else:
+            bad = value < lo or value > hi
+        if bad:
+            lo_, hi_ = spec.bound  # type: ignore[misc]
+            raise BoundsError(f"{name} holds values outside [{lo_}, {hi_}] {spec.unit}".rstrip())
 
 
-_BOUNDED: dict[type, tuple[tuple[str, Field], ...]] = {}
+_BOUNDED: dict[type, tuple[tuple[str, Field, float | None, float | None], ...]] = {}
 
 
-def _bounded(cls: type) -> tuple[tuple[str, Field], ...]:
-    out = tuple((n, s) for n, s in fields_of(cls) if s.bound is not None)
-    _BOUNDED[cls] = out
-    return out
+def _bounded(cls: type) -> tuple[tuple[str, Field, float | None, float | None], ...]:
+    """The bounded fields of ``cls``: name, declaration and the scalar bounds (None, None
+    where the bound is per element)."""
+    out = []
+    for n, s in fields_of(cls):
+        if s.bound is None:
+            continue
+        lo, hi = s.bound
+        flat = np.ndim(lo) == 0 and np.ndim(hi) == 0
+        out.append((n, s, float(lo) if flat else None, float(hi) if flat else None))
+    _BOUNDED[cls] = tuple(out)
+    return _BOUNDED[cls]
 
 
 def field_docs(cls: type) -> dict[str, str]:

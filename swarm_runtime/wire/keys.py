@@ -12,6 +12,7 @@ the recorder and the lockstep barrier (not communication load).
 
 from __future__ import annotations
 
+import functools
 from enum import StrEnum
 
 
@@ -95,6 +96,7 @@ def telemetry_all(run: str) -> str:
     return f"tele/{run}/drone/*/frame"
 
 
+@functools.lru_cache(maxsize=4096)  # a run has a few keys per drone; each sample asks
 def topic_of(key: str) -> Topic | None:
     """The topic a key of this layout carries, or None for any other key."""
     parts = key.split("/")
@@ -111,6 +113,7 @@ def topic_of(key: str) -> Topic | None:
     return None
 
 
+@functools.lru_cache(maxsize=4096)
 def drone_of(key: str) -> int | None:
     """The drone id in a ``.../drone/<i>/...`` or ``.../alive/<i>`` key, or None."""
     parts = key.split("/")

@@ -256,6 +256,11 @@ class TelemetryMsg:
         "messages the sender's emulated rate cap dropped, faults.rate_cap (cumulative)",
         COUNT, column="throttled", metric="throttled", default=0, optional=True,
     )  # fmt: skip
+    coasted: int = declare(
+        "realtime frames finished without matching or sharing: a newer frame's sensors "
+        "had come (cumulative)",
+        COUNT, column="coasted", metric="coasted", default=0, optional=True,
+    )  # fmt: skip
     pvo_age_ms: np.ndarray = declare(
         "int, age at use of the newest odometry increment of each j used this frame "
         "(fresh or amending), -1 = none",

@@ -79,7 +79,8 @@ def _spoil(msg: Message, name: str, value: float) -> Message:
     if isinstance(old, np.ndarray):
         new: Any = np.full(old.shape, value)
     else:
-        new = int(min(abs(value), 2**63 - 1)) if isinstance(old, int) else value
+        big = abs(value) if np.isfinite(value) else 2.0**63  # nan or inf: the largest frame
+        new = int(min(big, 2**63 - 1)) if isinstance(old, int) else value
     return dataclasses.replace(msg, **{name: new})  # type: ignore[type-var]
 
 

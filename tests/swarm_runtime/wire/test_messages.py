@@ -809,7 +809,7 @@ def test_telemetry_of_older_agents_without_pgo_skipped_decodes() -> None:
     fields = msgpack.unpackb(encode(tel), raw=False)
     old = decode(msgpack.packb(fields[:14]))
     assert isinstance(old, TelemetryMsg) and old.deadline_misses == 4 and old.pgo_skipped == 0
-    with pytest.raises(MessageError, match=r"expected 25 \(14 from older writers\)"):
+    with pytest.raises(MessageError, match=r"expected 26 \(14 from older writers\)"):
         decode(msgpack.packb(fields[:13]))
 
 
