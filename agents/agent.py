@@ -25,10 +25,11 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-from agents.core import MAX_SHARE_AGE, AgentCore, AgentCounters, Event, Phase
+from agents.core import AgentCore, AgentCounters, Event, Phase
 from agents.neighbours import AMEND_FRAMES
 from agents.pacing import PgoPacer
 from agents.rehearsal import rehearse
+from agents.shares import MAX_SHARE_AGE
 from swarm_runtime.errors import MessageError
 from swarm_runtime.net.metering import OVERHEAD_BYTES_PER_MSG
 from swarm_runtime.net.transport import Bus, Inbound, SessionConfig, open_session
@@ -197,7 +198,7 @@ class Agent:
         if event is Event.SENSORS and isinstance(msg, SensorsMsg):
             self._start_frame(msg, item.arrived or time.monotonic())
             if coast and self.core.phase is Phase.PVO:
-                self.core.in_frame_s = self._in_frame()
+                self.core.ages.in_frame_s = self._in_frame()
                 self.core.skip_share()
                 self._publish_estimate(optimize=False)
         elif event is Event.END:
@@ -266,7 +267,7 @@ class Agent:
         ``behind``: the new frame came)."""
         if force:
             self.counters.absent += len(self._alive() - self.core.arrived())
-        self.core.in_frame_s = self._in_frame()
+        self.core.ages.in_frame_s = self._in_frame()
         if self.core.phase is Phase.PVO:
             self._send(Topic.POSES, self.core.share())
             self._deadline = self._phase_deadline(REALTIME_POSES_WAIT)

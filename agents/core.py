@@ -1,8 +1,7 @@
 """The agent's whole frame protocol without any I/O: messages in, messages out.
 
-:class:`AgentCore` is the agent's door and its frame: every message that reaches the
-agent goes through :meth:`AgentCore.receive` (identity from the key, frame checks,
-injected link loss, metering, the neighbour table), and a frame is
+:class:`AgentCore` is the agent's door (:class:`agents.door.Door`: every message that
+reaches the agent goes through :meth:`~agents.door.Door.receive`) and its frame:
 
 1. :meth:`~AgentCore.start` with the frame's sensors: the PVO to publish;
 2. once the neighbours' PVO of the frame arrived (:meth:`~AgentCore.complete`, or the
@@ -20,56 +19,44 @@ identical estimates.
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import numpy as np
 
-from agents.neighbours import AMEND_FRAMES, Amendment, NeighbourTable, pvo_to_pose
+from agents.counters import TELEMETRY_COUNTERS, AgentCounters, Ages
+from agents.door import Door, Event
+from agents.neighbours import AMEND_FRAMES, pvo_to_pose
 from agents.pacing import staggered
+from agents.rejoin import (
+    STATE_PERIOD_FRAMES,
+    best_first,
+    realigned,
+    start_from,
+    state_due,
+    state_of,
+)
 from agents.settings import estimator_config, initial_state, make_matcher
-from agents.trust import Trust, credible_shares, gross_odometry
-from estimator.aging import bring_forward
-from estimator.geometry import pose_from_rotvec, rotvec_of
-from estimator.local import FrameEstimate, FrameInput, FrontEnd, LocalEstimator, Share
+from agents.shares import Aged, usable_shares
+from agents.trust import credible_shares, gross_odometry
+from estimator.frame import FrameEstimate, FrameInput, FrontEnd, Share
+from estimator.local import LocalEstimator
 from estimator.matching import Matcher
-from estimator.relocalize import align_rotation, level, rotate_view_by
 from swarm_runtime.faults.links import LossModel, NoLoss
-from swarm_runtime.faults.network import DelayLine, NetworkEmulator
 from swarm_runtime.net.metering import Meter
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import (
-    AgentMessage,
-    ControlMsg,
-    Message,
     PosesMsg,
     PvoMsg,
     SensorsMsg,
     StateMsg,
     TelemetryMsg,
-    keys,
 )
-from swarm_runtime.wire.fields import counters
 from swarm_runtime.wire.keys import Topic
-from swarm_runtime.wire.messages import MAX_AGE_MS
 
 log = logging.getLogger(__name__)
 
-REJOIN_ROT_SIGMA_RAD = float(np.deg2rad(10.0))  # [rad] a neighbour's stale view of us
-STATE_PERIOD_FRAMES = 10  # full-state broadcast period (and on a neighbour's (re)join)
-FUTURE_FRAMES = 10  # a neighbour's message at most this many frames ahead is kept for later
-EARLY_PER_NEIGHBOUR = 6  # the early buffer holds this many messages per neighbour at most
-MAX_SHARE_AGE = 5  # a neighbour's front end at most this many frames old is still used
 ESTIMATOR_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError)  # a failed frame
-TELEMETRY_COUNTERS = tuple(counters(TelemetryMsg))  # the counters telemetry carries
-
-
-def state_due(frame: int, drone: int) -> bool:
-    """Whether ``drone`` broadcasts its full state after ``frame``: every
-    ``STATE_PERIOD_FRAMES``-th frame, staggered by drone id (measured at 16 drones on 2
-    cores: every agent's state on the same frames made those frames late together)."""
-    return (frame - drone) % STATE_PERIOD_FRAMES == 0
 
 
 class Phase(StrEnum):
@@ -81,41 +68,6 @@ class Phase(StrEnum):
     POSES = "poses"
 
 
-class Event(StrEnum):
-    """What a received message asks of the driver."""
-
-    SENSORS = "sensors"  # a new frame's sensors: start it (AgentCore.start)
-    END = "end"  # the run is over
-
-
-@dataclass
-class AgentCounters:
-    """One agent's counts; those telemetry carries have its fields' names (declared with a
-    frames.csv column in :class:`~swarm_runtime.wire.TelemetryMsg`).
-
-    Cumulative: all but ``missing`` (neighbours with stale odometry now) and
-    ``quarantine`` (neighbours quarantined now).
-    """
-
-    frames: int = 0
-    rejected: int = 0  # malformed or misaddressed payloads
-    missing: int = 0
-    dropped: int = 0  # by injected link loss, at this agent's door
-    late: int = 0  # neighbour messages of frames this agent had finished
-    deadline_misses: int = 0  # realtime frames cut short or over a period late
-    pgo_skipped: int = 0  # PGO frames finished with the Kalman update instead
-    out_of_bounds: int = 0  # values outside physical bounds, frames outside the run
-    overflow: int = 0  # early messages dropped from a full buffer
-    quarantined: int = 0  # messages ignored from quarantined neighbours
-    failures: int = 0  # frames whose matcher or PGO failed (ended with the prior)
-    quarantine: int = 0  # neighbours quarantined now
-    absent: int = 0  # neighbours whose message of a phase was still missing when it ended
-    delayed: int = 0  # messages the emulated network held back (faults.delay)
-    reordered: int = 0  # messages delivered after a later one of the same sender and topic
-    throttled: int = 0  # messages the sender's emulated rate cap dropped (faults.rate_cap)
-    coasted: int = 0  # realtime frames finished without their detections: the agent behind
-
-
 @dataclass(frozen=True)
 class FrameOutput:
     """The frame's full estimate, and whether it ran the PGO."""
@@ -124,7 +76,7 @@ class FrameOutput:
     ran_pgo: bool = True
 
 
-class AgentCore:
+class AgentCore(Door):
     """Drone ``drone``'s estimator fed with decoded messages.
 
     meter: where received messages are counted (the networked agent passes its bus's,
@@ -143,180 +95,16 @@ class AgentCore:
     ) -> None:
         """matcher: the scenario's matcher, if one is built already (matchers keep no
         state between frames, so cores may share one); else it is built here."""
-        self.scenario = scenario
-        self.drone = drone
-        self.neighbours = NeighbourTable(scenario.n_drones, drone)
+        super().__init__(scenario, drone, meter, loss)
         T, var_t, var_r = initial_state(scenario, drone)
         config = estimator_config(scenario, drone, pgo)
         matcher = make_matcher(scenario) if matcher is None else matcher
         self.estimator = LocalEstimator(config, matcher, T, var_t, var_r)
-        self.meter = Meter() if meter is None else meter
-        self.loss: LossModel | NoLoss = LossModel(scenario) if loss is None else loss
-        self.counters = AgentCounters()
         self.phase = Phase.IDLE
-        self.sensors: SensorsMsg | None = None
-        self.states: dict[int, StateMsg] = {}  # each neighbour's latest full state
-        self.trust = Trust()
         self._front: FrontEnd | None = None
-        self._arrived: dict[tuple[Topic, int], set[int]] = {}
-        self._future: list[tuple[str, PvoMsg | PosesMsg, int]] = []
         self._realign = False
-        self.network = NetworkEmulator(scenario, drone)
-        self.realtime = scenario.mode == "realtime"
-        self._held: DelayLine[tuple[str, AgentMessage, int]] = DelayLine()
-        self._newest: dict[tuple[int, Topic], int] = {}  # (sender, topic) -> newest frame
-        self._amendments: list[Amendment] = []
         self._gains: dict[int, np.ndarray] = {}  # frame -> the estimator's gain (P,) then
-        self.in_frame_s = 0.0  # [s] since the frame's sensors (the realtime driver sets it)
-        n = scenario.n_drones
-        self._age_pvo = np.full(n, -1, dtype=np.int64)  # [ms] this frame's, -1 = none used
-        self._age_share = np.full(n, -1, dtype=np.int64)
-
-    @property
-    def frame(self) -> int:
-        return -1 if self.sensors is None else self.sensors.frame
-
-    # -- the door ---------------------------------------------------------------------
-    def receive(
-        self, key: str, msg: Message, nbytes: int, arrived_s: float | None = None
-    ) -> Event | None:
-        """A decoded message that arrived on ``key`` (``nbytes`` of payload; ``arrived_s``:
-        when [s, the realtime driver's monotonic clock]). The drone it is from (or for) is
-        the key's: a payload that names another is rejected. Returns what the driver must
-        do, if anything."""
-        topic, src = keys.topic_of(key), keys.drone_of(key)
-        if isinstance(msg, ControlMsg) and topic is Topic.CONTROL:
-            self.meter.rx(Topic.CONTROL, key, nbytes)
-            if msg.frame > self.frame:  # the world's end comes after every frame it sent
-                return Event.END
-            self.reject(key, f"an end after {msg.frame} frames, this agent is at {self.frame}")
-            return None
-        if topic is not _TOPIC.get(type(msg)) or src is None or src >= self.scenario.n_drones:
-            self.reject(key, f"a {type(msg).__name__} on {key}")
-        elif not isinstance(msg, SensorsMsg | PvoMsg | PosesMsg | StateMsg) or msg.drone != src:
-            self.reject(key, f"a {type(msg).__name__} of another drone on {key}")
-        elif msg.frame >= self.scenario.n_frames:
-            self.reject(key, f"frame {msg.frame} of a {self.scenario.n_frames}-frame run", True)
-        elif isinstance(msg, SensorsMsg):
-            self.meter.rx(Topic.SENSORS, key, nbytes)
-            if src == self.drone:
-                return Event.SENSORS if msg.frame > self.frame else None
-            self.reject(key, f"sensors of drone {msg.drone} on {key}")
-        elif src != self.drone:
-            self._from_neighbour(key, msg, nbytes, arrived_s)
-        return None
-
-    def reject(self, key: str, why: str, out_of_bounds: bool = False) -> None:
-        """Count a payload that is malformed or not for this agent (it is dropped);
-        ``out_of_bounds``: well-formed, but a value or its frame is physically out of
-        bounds, a strike against the sender (:mod:`agents.trust`)."""
-        if out_of_bounds:
-            self.counters.out_of_bounds += 1
-            src = keys.drone_of(key)
-            if src is not None and src != self.drone and 0 <= src < self.scenario.n_drones:
-                self._strike(src)
-        else:
-            self.counters.rejected += 1
-        log.debug("rejected a payload on %s: %s", key, why)
-
-    def _strike(self, drone: int) -> None:
-        """A strike against neighbour ``drone``; quarantined, it is forgotten: held still."""
-        if self.trust.strike(drone, max(self.frame, 0)):
-            log.warning(
-                "agent %d: neighbour %d quarantined at frame %d", self.drone, drone, self.frame
-            )
-            self.neighbours.forget(drone)
-            self.states.pop(drone, None)
-
-    def _from_neighbour(
-        self, key: str, msg: AgentMessage, nbytes: int, arrived_s: float | None
-    ) -> None:
-        """A neighbour's message through the emulated network (:mod:`swarm_runtime.faults.
-        network`): throttled by its sender's rate cap, held back by the link's delay, or
-        delivered now."""
-        topic = _AGENT_TOPIC[type(msg)]
-        far = not isinstance(msg, StateMsg) and msg.frame > self.frame + FUTURE_FRAMES
-        if far and self.frame >= 0:
-            self.reject(key, f"frame {msg.frame}, this agent is at {self.frame}", True)
-            return
-        if self.network.active:
-            # lockstep: simulated time, the message sent at its frame; nobody waits for it
-            # (it comes at a later frame, or never); realtime: the receiver's clock
-            if self.realtime:
-                sent = time.monotonic() if arrived_s is None else arrived_s
-            else:
-                sent = msg.frame * self.scenario.dt_s
-                self._mark(topic, msg)
-            at = self.network.deliver_at(msg.drone, topic, msg.frame, nbytes, sent)
-            if at is None:
-                self.counters.throttled += 1
-                self._mark(topic, msg)
-                return
-            if at > sent:
-                self.counters.delayed += 1
-                self._held.hold(at, (key, msg, nbytes))
-                return
-        self._deliver(key, msg, nbytes)
-
-    def _mark(self, topic: Topic, msg: AgentMessage) -> None:
-        """Count ``msg`` as arrived for its frame: nobody waits for it any longer."""
-        if not isinstance(msg, StateMsg):
-            self._arrived.setdefault((topic, msg.frame), set()).add(msg.drone)
-
-    def release(self, now_s: float) -> int:
-        """Deliver the held messages due by ``now_s`` [s, the clock of ``receive``;
-        lockstep: simulated]; how many."""
-        due = self._held.due(now_s)
-        for key, msg, nbytes in due:
-            self._deliver(key, msg, nbytes)
-        return len(due)
-
-    def next_release(self) -> float | None:
-        """When the next held message is due [s], None if none is held."""
-        return self._held.next_at()
-
-    def _deliver(self, key: str, msg: AgentMessage, nbytes: int) -> None:
-        """A neighbour's message as the network delivers it. A message of a frame not
-        started yet waits for it; one of an earlier frame is late, but used: a late
-        increment amends the propagation, a late front end is brought forward."""
-        topic = _AGENT_TOPIC[type(msg)]
-        if not isinstance(msg, StateMsg):
-            if msg.frame > self.frame:
-                self._keep_early(key, msg, nbytes)  # a frame this agent has not started
-                return
-            if msg.frame < self.frame:
-                self.counters.late += 1
-            # arrived, even if the injected loss drops it or its sender is quarantined:
-            # nobody waits for a message that is not taken
-            self._mark(topic, msg)
-        newest = self._newest.get((msg.drone, topic), -1)
-        if msg.frame < newest:
-            self.counters.reordered += 1
-        self._newest[(msg.drone, topic)] = max(newest, msg.frame)
-        if self.trust.quarantined(msg.drone, max(self.frame, 0)):
-            self.counters.quarantined += 1
-            return
-        if self.loss.dropped(msg.drone, self.drone, topic, msg.frame):
-            self.counters.dropped += 1
-            return
-        self.meter.rx(topic, key, nbytes)
-        if isinstance(msg, PvoMsg):
-            amendment = self.neighbours.on_pvo(msg)
-            if amendment is not None:
-                self._amendments.append(amendment)
-        elif isinstance(msg, PosesMsg):
-            self.neighbours.on_poses(msg)
-        else:
-            self.states[msg.drone] = msg
-
-    def _keep_early(self, key: str, msg: PvoMsg | PosesMsg, nbytes: int) -> None:
-        """Keep a message of a frame not started yet, dropping the oldest if the buffer is
-        full (it holds EARLY_PER_NEIGHBOUR messages per neighbour)."""
-        self._future.append((key, msg, nbytes))
-        limit = EARLY_PER_NEIGHBOUR * max(self.scenario.n_drones - 1, 1)
-        while len(self._future) > limit:
-            self._future.pop(0)
-            self.counters.overflow += 1
+        self.ages = Ages(scenario.n_drones, scenario.dt_s)  # in_frame_s: the driver's
 
     # -- the frame --------------------------------------------------------------------
     def start(self, msg: SensorsMsg) -> PvoMsg:
@@ -326,8 +114,7 @@ class AgentCore:
             raise RuntimeError(f"start() in phase {self.phase}: finish the frame first")
         self.sensors = msg
         self.phase = Phase.PVO
-        self._age_pvo[:] = -1
-        self._age_share[:] = -1
+        self.ages.clear()
         self.neighbours.on_own(msg.frame, msg.pvo)
         if not self.realtime:  # what the emulated network delivers by this frame
             self.release((msg.frame + 1e-6) * self.scenario.dt_s)
@@ -394,12 +181,6 @@ class AgentCore:
         log.warning("agent %d frame %d: the %s failed (%s); the frame ends with the prior",
                     self.drone, self.frame, what, err)  # fmt: skip
 
-    def _age_ms(self, frame: int) -> int:
-        """The age at use of a message of ``frame`` [ms]: the frames since, and in
-        realtime the time since this frame's sensors."""
-        age = ((self.frame - frame) * self.scenario.dt_s + self.in_frame_s) * 1e3
-        return min(int(round(age)), MAX_AGE_MS)
-
     def _amend(self) -> None:
         """Apply the neighbours' late increments to the propagated state (out-of-sequence
         odometry, :class:`agents.neighbours.Amendment`)."""
@@ -408,22 +189,22 @@ class AgentCore:
             gains = [self._gains[k][v] for k in range(a.frame, self.frame) if k in self._gains]
             weight = float(np.prod(gains)) if v is not None else 1.0
             self.estimator.amend(a.drone, a.correction, weight)
-            self._age_pvo[a.drone] = max(self._age_pvo[a.drone], self._age_ms(a.frame))
+            self.ages.used_pvo(a.drone, self.ages.of(self.frame, a.frame))
         self._amendments = []
 
     def _frame_input(self, msg: SensorsMsg) -> FrameInput:
         n = self.scenario.n_drones
         dT_others, fresh = self.neighbours.increments(msg.frame)
-        now = self._age_ms(msg.frame)
-        used = fresh & (self._age_pvo < now)
+        used = fresh.copy()
         used[self.drone] = False
-        self._age_pvo[used] = now
+        self.ages.used_pvo(used, self.ages.of(msg.frame, msg.frame))
         ranges = np.full(n, np.nan)
         ids = msg.range_ids
         ok = (ids >= 0) & (ids < n) & (ids != self.drone)
         ranges[ids[ok]] = msg.ranges_m[ok]
         if self._realign and len(msg.bearings):
-            self._realign_view(msg.bearings, span_deg=180.0)
+            realigned(self.estimator, self.drone, msg.bearings, span_deg=180.0)
+            self._realign = False
         return FrameInput(
             dT_self=pvo_to_pose(msg.pvo),
             dT_others=dT_others,
@@ -449,9 +230,10 @@ class AgentCore:
         if due and not optimize:
             self.counters.pgo_skipped += 1
         ran = optimize and due
-        shares = tuple(self._credible(self._current_shares()))
+        noise = self.estimator.config.noise
+        shares = self._credible(usable_shares(self.neighbours, self.frame, self._front, noise))
         for sh in shares:
-            self._age_share[sh.share.src] = self._age_ms(self.frame - sh.age)
+            self.ages.share[sh.share.src] = self.ages.of(self.frame, self.frame - sh.age)
         est, ran = self._update(tuple(sh.share for sh in shares), ran)
         self._gains[self.frame] = self.estimator.gain
         for old in [k for k in self._gains if k <= self.frame - AMEND_FRAMES]:
@@ -463,39 +245,7 @@ class AgentCore:
             del self._arrived[k]
         return FrameOutput(estimate=est, ran_pgo=ran)
 
-    def _current_shares(self) -> list[_Aged]:
-        """The neighbours' latest front ends, at most ``MAX_SHARE_AGE`` frames old, each
-        brought to this frame (:func:`estimator.aging.bring_forward`)."""
-        out = []
-        for p in self.neighbours.shares(self.frame, MAX_SHARE_AGE):
-            age = self.frame - p.frame
-            sh: Share | None = _share(p)
-            if age > 0 and sh is not None:
-                sh = self._bring_forward(sh, p.frame, age)
-            if sh is not None:
-                out.append(_Aged(sh, age))
-        return out
-
-    def _bring_forward(self, sh: Share, frame: int, age: int) -> Share | None:
-        fe = self._front
-        if fe is None:
-            return None
-        slot = {int(j): k for k, j in enumerate(fe.ids)}
-        eye = np.eye(3)
-
-        def rotation(j: int) -> np.ndarray:
-            k = slot.get(j)
-            return eye if k is None else fe.T_prior[k, :3, :3]
-
-        return bring_forward(
-            sh,
-            age,
-            lambda j: self.neighbours.chain(j, frame, self.frame),
-            rotation,
-            self.estimator.config.noise,
-        )
-
-    def _credible(self, shares: list[_Aged]) -> list[_Aged]:
+    def _credible(self, shares: list[Aged]) -> list[Aged]:
         """The neighbours' front ends without those grossly off this drone's own
         estimates (a strike against each of their senders)."""
         if self._front is None:
@@ -536,8 +286,8 @@ class AgentCore:
             latency_ms=latency_ms,
             comm=self.meter.take(),
             **{name: getattr(c, name) for name in TELEMETRY_COUNTERS},
-            pvo_age_ms=self._age_pvo.copy(),
-            share_age_ms=self._age_share.copy(),
+            pvo_age_ms=self.ages.pvo.copy(),
+            share_age_ms=self.ages.share.copy(),
         )
 
     def state_due(self) -> bool:
@@ -547,105 +297,40 @@ class AgentCore:
     # -- (re)joining ------------------------------------------------------------------
     def state(self) -> StateMsg:
         """The current full estimate, for (re)joining neighbours."""
-        est = self.estimator.estimate()
-        o = self.estimator.others
-        return StateMsg(
-            frame=max(self.frame, 0),
-            drone=self.drone,
-            ids=o.copy(),
-            rotvec=rotvec_of(est.T_i_j[o]),
-            t=est.t_i_j[o],
-            var=est.var_t[o],
-        )
+        return state_of(self.estimator, self.drone, self.frame)
 
     def rejoin(self, alive: set[int]) -> int | None:
         """Once every neighbour in ``alive`` sent its state: (re)start from the best one
-        (newest, then most certain about this drone; a reproducible choice). Returns the
-        drone it started from, None while states are missing or none has this drone."""
+        (:func:`agents.rejoin.best_first`). Returns the drone it started from, None while
+        states are missing or none has this drone."""
         if not alive <= set(self.states):
             return None
-        for st in sorted(self.states.values(), key=self._state_quality):
+        for st in best_first(list(self.states.values()), self.drone):
             if self.initialize_from(st):
                 return st.drone
         return None
 
-    def _state_quality(self, state: StateMsg) -> tuple[int, float]:
-        """Sort key: newest first, then the neighbour most certain about this drone."""
-        mine = [v for j, v in zip(state.ids, state.var, strict=True) if int(j) == self.drone]
-        return (-state.frame, mine[0] if mine else float("inf"))
-
     def initialize_from(self, state: StateMsg) -> bool:
-        """(Re)start from neighbour s's estimates: T_i_j = inv(T_s_i) T_s_j. False if s's
-        state has no estimate of this drone."""
-        ids = [int(j) for j in state.ids]
-        if self.drone not in ids:
+        """(Re)start from neighbour s's estimates (:func:`agents.rejoin.start_from`); the
+        first detections then re-anchor the view. False if s's state has no estimate of
+        this drone."""
+        start = start_from(state, self.drone, self.scenario.n_drones)
+        if start is None:
             return False
-        n, s = self.scenario.n_drones, state.drone
-        T_s = np.tile(np.eye(4), (n, 1, 1))
-        var_s = np.zeros(n)
-        for k, j in enumerate(ids):
-            if 0 <= j < n:
-                T_s[j] = pose_from_rotvec(state.rotvec[k], state.t[k])
-                var_s[j] = state.var[k]
-        T_s = level(T_s)
-        T_i_s = np.linalg.inv(T_s[self.drone])
-        T = T_i_s[None] @ T_s
-        T[self.drone] = np.eye(4)
-        d = np.linalg.norm(T[:, :3, 3], axis=1)
-        var_r = np.full(n, REJOIN_ROT_SIGMA_RAD**2)
-        var_t = var_s + var_s[self.drone] + (REJOIN_ROT_SIGMA_RAD * d) ** 2 + 0.05
-        var_t[s] = var_s[self.drone] + 0.05
-        self.estimator.reset(T, var_t, var_r)
+        self.estimator.reset(*start)
         self._realign = True
         return True
 
-    def _realign_view(self, bearings: np.ndarray, span_deg: float) -> None:
-        """After a restart: remove the common rotation error of the borrowed view.
 
-        (Tried also when detections matched nothing for 5 frames, e.g. after a blackout:
-        it made blackout-5 worse, 1.01 m vs 0.35 m, so it is used only on rejoin.)"""
-        est = self.estimator
-        R = align_rotation(est.T[:, :3, 3], bearings, span_deg=span_deg)
-        if np.allclose(R, np.eye(3)):
-            self._realign = False
-            return
-        n = self.scenario.n_drones
-        T = np.tile(np.eye(4), (n, 1, 1))
-        T[est.others] = est.T
-        T = rotate_view_by(T, R)
-        T[self.drone] = np.eye(4)
-        full = est.estimate()
-        est.reset(T, full.var_t, full.var_r)
-        self._realign = False
-
-
-_AGENT_TOPIC = {PvoMsg: Topic.PVO, PosesMsg: Topic.POSES, StateMsg: Topic.STATE}
-_TOPIC: dict[type, Topic] = {
-    **_AGENT_TOPIC,
-    SensorsMsg: Topic.SENSORS,
-    ControlMsg: Topic.CONTROL,
-}
 _WAITS = {Phase.PVO: Topic.PVO, Phase.POSES: Topic.POSES}
 
 
-@dataclass(frozen=True)
-class _Aged:
-    """A neighbour's front end brought to this frame, ``age`` frames old."""
-
-    share: Share
-    age: int
-
-
-def _share(p: PosesMsg) -> Share:
-    """A neighbour's front-end message as the estimator's :class:`Share`."""
-    return Share(
-        src=p.drone,
-        ids=p.ids,
-        t=p.t,
-        var=p.var,
-        observed=p.observed if p.observed.size else np.zeros(p.ids.size, dtype=bool),
-        ranges_m=np.where(p.ranges_m >= 0, p.ranges_m, np.nan) if p.ranges_m.size else None,
-    )
-
-
-__all__ = ["AgentCore", "AgentCounters", "Event", "FrameOutput", "Phase", "state_due"]
+__all__ = [
+    "STATE_PERIOD_FRAMES",
+    "AgentCore",
+    "AgentCounters",
+    "Event",
+    "FrameOutput",
+    "Phase",
+    "state_due",
+]

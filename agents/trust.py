@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estimator.consistency import range_innovations, share_disagreement
-from estimator.local import FrontEnd, Share
+from estimator.frame import FrontEnd, Share
 
 GROSS_SIGMAS = 10.0  # a disagreement beyond this many standard deviations is a strike
 STRIKES = 3  # this many strikes ...

@@ -29,7 +29,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from estimator.local import Share
+from estimator.frame import Share
 from estimator.propagation import ProcessNoise
 
 Chain = Callable[[int], np.ndarray | None]

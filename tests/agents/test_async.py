@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import agents.core
+import agents.shares
 from agents.core import AgentCore
 from agents.lockstep import LockstepSwarm
 from agents.neighbours import NeighbourTable, pvo_to_pose
 from estimator.aging import bring_forward
+from estimator.frame import Share
 from estimator.geometry import pose_from_rotvec
-from estimator.local import Share
 from estimator.propagation import ProcessNoise
 from swarm_runtime.scenario import Scenario, load_scenario
 from swarm_runtime.wire import PvoMsg
@@ -145,6 +145,6 @@ def test_late_front_ends_brought_forward_keep_the_estimate(
     keep the swarm localized; without them (only same-frame shares) it drifts."""
     sc = _scenario(6.0, "faults.delay.mean_ms=40")
     used, _ = _fly(sc)
-    monkeypatch.setattr(agents.core, "MAX_SHARE_AGE", 0)
+    monkeypatch.setattr(agents.shares, "MAX_SHARE_AGE", 0)
     dropped, _ = _fly(sc)
     assert used < 0.5 * dropped, (used, dropped)

@@ -17,7 +17,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from agents.core import EARLY_PER_NEIGHBOUR, AgentCore
+from agents.core import AgentCore
+from agents.door import EARLY_PER_NEIGHBOUR
 from agents.lockstep import LockstepSwarm, through_wire
 from agents.trust import QUARANTINE_FRAMES
 from swarm_runtime.errors import MessageError

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import estimator.local as local
-from estimator.local import EstimatorConfig, FrameInput, LocalEstimator, Share
+from estimator.frame import FrameInput, Share
+from estimator.local import EstimatorConfig, LocalEstimator
 from estimator.matching.simple import SimpleMatcher
 from estimator.pgo import (
     DetectionFactors,
