@@ -149,7 +149,7 @@ class Agent:
         """A batch of samples (all that were queued): the neighbours' messages first, then
         the frames' sensors, oldest first. In realtime, a frame whose sensors come with
         a newer frame's is coasted (:meth:`_dispatch`): the agent sheds its detections
-        to catch up. Messages too old to be used are counted late and not decoded
+        to catch up. Messages too old to be used are counted late, not used
         (:meth:`_useful`)."""
         sensors = [it for it in items if it.topic == Topic.SENSORS]
         target = max([self.core.frame, *(peek_frame(it.payload) or -1 for it in sensors)])
@@ -163,7 +163,7 @@ class Agent:
         newest frame whose sensors came): an increment older than the amendments reach
         (``AMEND_FRAMES``), a front end older than ``MAX_SHARE_AGE`` or, of one
         neighbour's front ends of frames before ``now``, all but the newest. Those are
-        counted late, without being decoded (one peek at their frame)."""
+        counted late (:meth:`_count_late`), never handed to the core."""
         if now < 0:
             return items
         newest: dict[str, int] = {}
@@ -180,10 +180,20 @@ class Agent:
                 or (it.topic == Topic.POSES and f < min(now, newest[it.key]))
             )
             if old:
-                self.counters.late += 1
+                self._count_late(it)
             else:
                 keep.append(it)
         return keep
+
+    def _count_late(self, item: Inbound) -> None:
+        """A message too old to be used: decoded all the same, so that a malformed one is
+        counted rejected (and struck against its sender) and only a valid one late."""
+        try:
+            decode(item.payload)
+        except MessageError as err:
+            self.core.reject(item.key, str(err), isinstance(err, BoundsError))
+            return
+        self.counters.late += 1
 
     def _dispatch(self, item: Inbound, coast: bool = False) -> None:
         """Decode and hand one sample to the core's door; act on what it asks
