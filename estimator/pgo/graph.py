@@ -17,7 +17,7 @@ import numpy as np
 from estimator.pgo.block import FactorBlock, as_float
 
 ROBUST_METHODS = ("trf", "dogbox")
-SOLVERS = ("preconditioned", "exact")
+SOLVERS = ("preconditioned", "exact", "gauss-newton")
 
 
 @dataclass(frozen=True)
@@ -126,15 +126,18 @@ class PgoConfig:
     than 0 on 4-32 drone graphs, e.g. at 32 drones 5.9 evaluations instead of 8.9, within
     0.32 instead of 1.37 posterior sigmas.
 
-    method: scipy's "trf", "dogbox" or "lm" (no robust loss). solver: "preconditioned"
-    (whitened coordinates, LSMR trust-region steps for trf/dogbox) or "exact" (the SVD
-    trust-region solver in the original coordinates); see the module docstring.
+    method: scipy's "trf", "dogbox" or "lm" (no robust loss; not used by "gauss-newton").
+    solver: "preconditioned" (whitened coordinates, LSMR trust-region steps for
+    trf/dogbox), "exact" (the SVD trust-region solver in the original coordinates) or
+    "gauss-newton" (robust Gauss-Newton with Levenberg-Marquardt damping, no
+    scipy.optimize: :mod:`estimator.pgo.gauss_newton`); see :mod:`estimator.pgo.solver`.
 
     warm_steps: robust Gauss-Newton steps taken before least_squares ("preconditioned"
     only), each kept if it lowers the cost: the first from the whitening (one product),
     the others in scipy's step model of the loss. 0 starts least_squares at x0. Measured
     on 16-drone graphs (docs/performance.md): 3 takes scipy from 4.65 to 2.93
     evaluations, 6.0 -> 4.9 ms a solve, equally close to the converged minimum.
+    "gauss-newton" has a budget of warm_steps + max_nfev evaluations, the first at x0.
     """
 
     huber_delta: float = 2.0

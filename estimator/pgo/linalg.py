@@ -8,22 +8,29 @@ from scipy.linalg import LinAlgError, cholesky, lapack, solve_triangular
 
 from estimator.propagation import diagonal_blocks
 
+Posterior = tuple[np.ndarray, np.ndarray | None]  # blocks (P, 6, 6), joint (6P, 6P) or None
 
-def posterior(
-    J: np.ndarray, p: int, M: np.ndarray | None = None, joint: bool = False
-) -> tuple[np.ndarray, np.ndarray | None]:
+
+def posterior(J: np.ndarray, p: int, M: np.ndarray | None = None, joint: bool = False) -> Posterior:
     """The first p 6 x 6 diagonal blocks of inv(J^T J) (p, 6, 6) and, with ``joint``, its
     whole (6p, 6p) leading part; Cholesky, pseudo-inverse fallback.
 
     J: (m, n >= 6p). With M (n, n), J is the Jacobian in y (x = x0 + M y) and the result
     is the covariance of x, M inv(J^T J) M^T.
     """
-    H = J.T @ J
+    return posterior_from_information(J.T @ J, p, joint, M)
+
+
+def posterior_from_information(
+    H: np.ndarray, p: int, joint: bool = False, M: np.ndarray | None = None
+) -> Posterior:
+    """:func:`posterior` from the information H = J^T J (n, n) itself."""
     n = H.shape[0]
     Mt = np.eye(n) if M is None else M.T
     try:
         # inv(H) = K^-T K^-1 with H = K K^T, so the covariance of x is G^T G, G = K^-1 M^T
-        G = solve_triangular(cholesky(H, lower=True), Mt, lower=True)[:, : 6 * p]
+        K = cholesky(H, lower=True)
+        G = (lower_inverse(K) if M is None else solve_triangular(K, Mt, lower=True))[:, : 6 * p]
         if joint:
             C = G.T @ G
             return diagonal_blocks(C), C

@@ -9,6 +9,8 @@ each block's Jacobian blocks (:mod:`estimator.pgo.block`), generically.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from estimator.pgo.block import FactorEval, Variables, WhiteningRows, columns
@@ -39,12 +41,13 @@ class Problem:
         self._keep = tuple(
             tuple(_unless_all(b.variables[slot] >= 0) for slot, _ in b.layout) for b in self.blocks
         )
-        self._rows, self._cols = self._pattern()
         self._cached: tuple[np.ndarray, tuple[FactorEval, ...]] | None = None
 
+    @cached_property
     def _pattern(self) -> tuple[np.ndarray, np.ndarray]:
         """Rows and columns of the x-dependent Jacobian entries, flat, in the order of
-        :meth:`_values` (each Jacobian block broadcast to the shape of its values)."""
+        :meth:`_values` (each Jacobian block broadcast to the shape of its values); built
+        on the first dense :meth:`jacobian` (the Gauss-Newton path never asks)."""
         rows_l, cols_l = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
         for b, span, keeps in zip(self.blocks, self.spans, self._keep, strict=True):
             rows = np.arange(span.start, span.stop).reshape(b.size, b.dim)
@@ -84,6 +87,11 @@ class Problem:
         xb = x[:p6].reshape(-1, 6)
         return xb[:, :3], xb[:, 3:], x[p6:]
 
+    def evaluate(self, x: np.ndarray) -> tuple[FactorEval, ...]:
+        """Every block's residual and Jacobian blocks at x, in block order (cached for the
+        last x)."""
+        return self._evals(x)
+
     def _evals(self, x: np.ndarray) -> tuple[FactorEval, ...]:
         """Every block evaluated at x, cached for the last x (scipy asks the Jacobian where
         it evaluated the residual last)."""
@@ -107,7 +115,8 @@ class Problem:
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         """(n_res, n_x) dense Jacobian at x (a new array)."""
         J = self.J_prior.copy()  # the prior (and ego) blocks do not depend on x
-        J[self._rows, self._cols] = self._values(x)
+        rows, cols = self._pattern
+        J[rows, cols] = self._values(x)
         return J
 
 

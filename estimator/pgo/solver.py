@@ -11,7 +11,7 @@ keeps a fraction ``PgoConfig.huber_curvature`` of Huber's second derivative
 The posterior covariance is ``inv(J^T J)`` of the final Jacobian with each row scaled by
 its IRLS weight sqrt(rho'), so down-weighted outliers also contribute less information.
 
-Two solver paths (``PgoConfig.solver``), both ``scipy.optimize.least_squares``:
+Three solver paths (``PgoConfig.solver``), the first two ``scipy.optimize.least_squares``:
 
 - ``"preconditioned"`` (default, :mod:`estimator.pgo.whitened`): least_squares runs in
   whitened coordinates ``x = x0 + M y`` with ``M = L^-T`` and ``L L^T`` the robust-weighted
@@ -30,6 +30,11 @@ Two solver paths (``PgoConfig.solver``), both ``scipy.optimize.least_squares``:
   ``sqrt(2 cost0)``, the length in y of a Gauss-Newton step that removes the whole cost,
   so the first step is not clipped.
 - ``"exact"``: least_squares in x with the exact trust-region solver (an SVD per step).
+- ``"gauss-newton"`` (:mod:`estimator.pgo.gauss_newton`): the same model's Gauss-Newton
+  steps on dense normal equations (assembled factor by factor, :mod:`estimator.pgo.normal`),
+  an IRLS and then a damped step where one does not lower the cost, stopped by
+  least_squares' tests measured in the preconditioned path's coordinates; no
+  scipy.optimize overhead.
 
 Measured on 16-drone graphs (96 unknowns, about 415 residuals; benchmarks/pgo.py and
 docs/performance.md): 2.6 scipy evaluations after the warm steps and about 4.8 ms per
@@ -42,11 +47,12 @@ import numpy as np
 from scipy.optimize import OptimizeResult, least_squares
 
 from estimator.geometry import so3_exp
+from estimator.pgo.gauss_newton import Iterations, solve_gauss_newton
 from estimator.pgo.graph import ROBUST_METHODS, PgoConfig, PoseGraph, SolveResult
-from estimator.pgo.linalg import posterior
+from estimator.pgo.linalg import Posterior, posterior
 from estimator.pgo.problem import Problem
 from estimator.pgo.robust import Loss, irls_rows, masked_huber
-from estimator.pgo.whitened import Posterior, solve_whitened
+from estimator.pgo.whitened import solve_whitened
 
 
 def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
@@ -60,14 +66,17 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
     x0 = np.concatenate([np.zeros((p, 3)), graph.prior_t], axis=1).ravel()
     if prob.ego:
         x0 = np.concatenate([x0, np.zeros(6)])
-    if config.robust and config.method not in ROBUST_METHODS:
-        raise ValueError(f"method {config.method!r} cannot use a robust loss; use trf or dogbox")
     huber = (
         masked_huber(prob.robust_mask, config.huber_delta, config.huber_curvature)
         if config.robust
         else None
     )
-    if config.solver == "exact":
+    res: Iterations | OptimizeResult
+    if config.solver == "gauss-newton":
+        x, (cov, cov_joint), res = solve_gauss_newton(prob, x0, huber, config)
+    elif config.robust and config.method not in ROBUST_METHODS:
+        raise ValueError(f"method {config.method!r} cannot use a robust loss; use trf or dogbox")
+    elif config.solver == "exact":
         x, (cov, cov_joint), res = _solve_exact(prob, x0, huber, config)
     else:
         x, (cov, cov_joint), res = solve_whitened(prob, x0, huber, config)

@@ -14,11 +14,9 @@ import numpy as np
 from scipy.optimize import OptimizeResult, least_squares
 
 from estimator.pgo.graph import ROBUST_METHODS, PgoConfig
-from estimator.pgo.linalg import cholesky_ridge, inverse_transpose, posterior
+from estimator.pgo.linalg import Posterior, cholesky_ridge, inverse_transpose, posterior
 from estimator.pgo.problem import Problem
 from estimator.pgo.robust import Loss, irls_rows, newton_step, robust_cost
-
-Posterior = tuple[np.ndarray, np.ndarray | None]  # blocks (P, 6, 6), joint (6P, 6P) or None
 
 
 class WhitenedProblem:

@@ -110,11 +110,13 @@ class PgoSettings(Model):
             "and the 16-drone solve 1.5 x slower (docs/performance.md)"
         ),
     )
-    solver: Literal["preconditioned", "exact"] = Field(
+    solver: Literal["preconditioned", "exact", "gauss-newton"] = Field(
         default="preconditioned",
         description=(
             "least_squares in whitened coordinates with LSMR steps (preconditioned), or with "
-            "the SVD trust-region solver (exact); same factors and minimum"
+            "the SVD trust-region solver (exact), or robust Gauss-Newton with "
+            "Levenberg-Marquardt damping on dense normal equations, without scipy.optimize "
+            "(gauss-newton); same factors and minimum"
         ),
     )
 
