@@ -145,7 +145,7 @@ class PgoConfig:
     max_nfev: int = 20
     method: str = "trf"
     tol: float = 1e-8  # scipy's ftol = xtol = gtol
-    solver: str = "preconditioned"
+    solver: str = "gauss-newton"
     warm_steps: int = 3
 
     @property

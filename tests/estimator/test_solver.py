@@ -204,9 +204,13 @@ def test_share_to_reference_drone_moves_the_source() -> None:
     np.testing.assert_allclose(res.t[0], t_true, atol=1e-4)
 
 
-def test_max_nfev_is_respected() -> None:
+@pytest.mark.parametrize("solver", ["preconditioned", "exact", "gauss-newton"])
+def test_max_nfev_is_respected(solver: str) -> None:
+    """least_squares' nfev leaves the warm steps out; gauss-newton's budget counts them."""
     g, _, _ = truth_graph(np.random.default_rng(3), 4, prior_rot_noise=0.5, prior_pos_noise=2.0)
-    assert solve(g, PgoConfig(max_nfev=1)).nfev <= 1
+    cfg = PgoConfig(max_nfev=1, solver=solver)
+    budget = cfg.warm_steps + 1 if solver == "gauss-newton" else 1
+    assert solve(g, cfg).nfev <= budget
 
 
 def test_masked_huber_values_and_derivatives() -> None:
@@ -298,11 +302,14 @@ def test_mismatched_sizes_are_rejected() -> None:
 
 
 def test_robust_loss_needs_a_robust_method() -> None:
+    """least_squares' method (gauss-newton has none of its own)."""
     g = _small_graph()
+    lsq = PgoConfig(solver="preconditioned")
     with pytest.raises(ValueError, match="trf or dogbox"):
-        solve(g, PgoConfig(method="lm"))
-    assert solve(g, PgoConfig(method="lm", huber_delta=float("inf"))).t.shape == (3, 3)
-    assert solve(g, PgoConfig(method="dogbox")).t.shape == (3, 3)
+        solve(g, dataclasses.replace(lsq, method="lm"))
+    linear = dataclasses.replace(lsq, method="lm", huber_delta=float("inf"))
+    assert solve(g, linear).t.shape == (3, 3)
+    assert solve(g, dataclasses.replace(lsq, method="dogbox")).t.shape == (3, 3)
 
 
 def _rich_graph(seed: int = 5, p: int = 5) -> PoseGraph:
