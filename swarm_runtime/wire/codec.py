@@ -65,14 +65,25 @@ class _Layout:
     def name(self) -> str:
         return Kind(KINDS[self.cls]).name.lower()
 
+    @property
+    def head(self) -> tuple[tuple[str, Field], ...]:
+        """The fields before the compact part (all of them without one)."""
+        return self.fields if self.compact is None else self.fields[: self.compact]
+
+    @property
+    def tail(self) -> tuple[tuple[str, Field], ...]:
+        """The declared fields after the compact part, in their generic codecs."""
+        if self.compact is None:
+            return ()
+        return self.fields[self.compact + COMPACT[self.cls].covers :]
+
     def sizes(self) -> tuple[int, int]:
         """The payload's (least, most) element count, [version, kind] included."""
+        generic = self.head + self.tail
+        most = _HEAD + sum(spec.codec.slots for _, spec in generic)
         if self.compact is not None:
-            head = sum(spec.codec.slots for _, spec in self.fields[: self.compact])
-            n = _HEAD + head + COMPACT[self.cls].slots
-            return n, n
-        most = _HEAD + sum(spec.codec.slots for _, spec in self.fields)
-        least = most - sum(spec.codec.slots for _, spec in self.fields if spec.optional)
+            most += COMPACT[self.cls].slots
+        least = most - sum(spec.codec.slots for _, spec in generic if spec.optional)
         return least, most
 
 
@@ -109,14 +120,37 @@ def encode(msg: Message, encoding: WireEncoding = WireEncoding.COMPACT) -> bytes
     code = _code(msg, encoding)
     lay = _LAYOUTS[code]
     ctx = Context(lay.float_dtype)
-    fields = lay.fields if lay.compact is None else lay.fields[: lay.compact]
     out: list[Any] = [SCHEMA_VERSION, code]
-    for name, spec in fields:
+    for name, spec in lay.head:
         out += spec.codec.pack(getattr(msg, name), ctx)
     if lay.compact is not None:
         out += COMPACT[lay.cls].pack(msg)
+    for name, spec in _sent(lay.tail if lay.compact is not None else (), msg):
+        out += spec.codec.pack(getattr(msg, name), ctx)
+    if lay.compact is None:  # an empty optional array at the end is left out
+        out = out[: len(out) - _left_out(lay.fields, msg)]
     packed: bytes = msgpack.packb(out, use_bin_type=True)
     return packed
+
+
+def _left_out(fields: tuple[tuple[str, Field], ...], msg: Message) -> int:
+    """Payload elements of the trailing optional fields that hold an empty array: left
+    out, a receiver decodes them as their default (plan-mode payloads keep their size)."""
+    n = 0
+    for name, spec in reversed(fields):
+        value = getattr(msg, name)
+        if not (spec.optional and isinstance(value, np.ndarray) and value.size == 0):
+            break
+        n += spec.codec.slots
+    return n
+
+
+def _sent(fields: tuple[tuple[str, Field], ...], msg: Message) -> tuple[tuple[str, Field], ...]:
+    """``fields`` without the trailing empty optional arrays (:func:`_left_out`)."""
+    out = list(fields)
+    while out and _left_out((out[-1],), msg):
+        out.pop()
+    return tuple(out)
 
 
 def _unpacked(payload: bytes) -> list[Any]:
@@ -146,18 +180,29 @@ def _unpack_fields(lay: _Layout, f: list[Any]) -> dict[str, Any]:
     """The declared fields' values from the payload's elements (after the head)."""
     ctx = Context(lay.float_dtype)
     values: dict[str, Any] = {}
-    i = _HEAD
-    fields = lay.fields if lay.compact is None else lay.fields[: lay.compact]
+    i = _generic(lay.head, f, _HEAD, ctx, values)
+    if lay.compact is not None:
+        n = COMPACT[lay.cls].slots
+        values |= COMPACT[lay.cls].unpack(f[i : i + n])
+        _generic(lay.tail, f, i + n, ctx, values)
+    return values
+
+
+def _generic(
+    fields: tuple[tuple[str, Field], ...], f: list[Any], i: int, ctx: Context, out: dict
+) -> int:
+    """Unpack ``fields`` in their own codecs from ``f[i:]`` into ``out``; an optional
+    field past the end takes its default (the dataclass's, if it declares none).
+    Returns the index after them."""
     for name, spec in fields:
         n = spec.codec.slots
         if i + n > len(f) and spec.optional:
-            values[name] = spec.default
+            if spec.default is not None:
+                out[name] = spec.default
             continue
-        values[name] = spec.codec.unpack(f[i : i + n], name, ctx)
+        out[name] = spec.codec.unpack(f[i : i + n], name, ctx)
         i += n
-    if lay.compact is not None:
-        values |= COMPACT[lay.cls].unpack(f[i:])
-    return values
+    return i
 
 
 def decode(payload: bytes, expect: type | None = None) -> Message:

@@ -43,11 +43,14 @@ F16_MAX = float(np.finfo(np.float16).max)
 @dataclass(frozen=True)
 class CompactLayout:
     """pack: message -> the msgpack values after [kind, frame, drone]; unpack: those
-    values -> the message's other fields (MessageError if malformed)."""
+    values -> the message's fields it covers (MessageError if malformed); covers: how
+    many declared fields after frame and drone it packs (the declared fields after those
+    follow in their generic codecs, as in the float encodings)."""
 
     slots: int
     pack: Callable[[Any], list[Any]]
     unpack: Callable[[list[Any]], dict[str, Any]]
+    covers: int
 
 
 def _finite_rows(msg: PosesMsg | StateMsg, *arrays: np.ndarray) -> np.ndarray:
@@ -183,7 +186,7 @@ def _unpack_state(f: list[Any]) -> dict[str, Any]:
 
 
 COMPACT: dict[type[AgentMessage], CompactLayout] = {
-    PvoMsg: CompactLayout(1, _pack_pvo, _unpack_pvo),
-    PosesMsg: CompactLayout(6, _pack_poses, _unpack_poses),
-    StateMsg: CompactLayout(5, _pack_state, _unpack_state),
+    PvoMsg: CompactLayout(1, _pack_pvo, _unpack_pvo, covers=1),
+    PosesMsg: CompactLayout(6, _pack_poses, _unpack_poses, covers=5),  # not bearings
+    StateMsg: CompactLayout(5, _pack_state, _unpack_state, covers=4),
 }

@@ -21,6 +21,7 @@ import numpy as np
 from swarm_runtime.wire.fields import (
     COUNT,
     DRONE,
+    F16,
     F32,
     F64,
     FRAME,
@@ -69,7 +70,10 @@ MAX_LATENCY_MS = 1e7  # [ms]
 # each component of a rotation vector of norm <= pi, with room for the compact yaw's
 # rounding (2**-13 rad) and float32's [rad]
 ANGLE_MAX = float(np.pi) + 1e-3
-INCREMENT = ((-ANGLE_MAX,) * 3 + (-MAX_STEP_M,) * 3, (ANGLE_MAX,) * 3 + (MAX_STEP_M,) * 3)  # [rad, m]
+INCREMENT = (
+    (-ANGLE_MAX,) * 3 + (-MAX_STEP_M,) * 3,
+    (ANGLE_MAX,) * 3 + (MAX_STEP_M,) * 3,
+)  # [rad, m]
 POSITION = (-MAX_POSITION_M, MAX_POSITION_M)
 VARIANCE = (0.0, MAX_VAR_M2)
 ROTVEC = (-ANGLE_MAX, ANGLE_MAX)
@@ -157,6 +161,13 @@ class PosesMsg:
         factory=lambda: np.zeros(0, dtype=np.float32),
         bound=(-1.0, MAX_RANGE_M),
     )
+    bearings: np.ndarray = declare(
+        "the sender's anonymous detection bearings, sent only while it still initializes a "
+        "neighbour (estimator.init coarse or unknown: the cold start); (0, 3) = not sent, "
+        "and then left out of the payload",
+        Array(("D", 3), F16), "", "sender body frame", ("D", 3),
+        optional=True, factory=lambda: np.zeros((0, 3)), bound=(-1.001, 1.001),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -238,6 +249,11 @@ class TelemetryMsg:
     quarantine: int = declare(
         "neighbours quarantined now",
         COUNT, column="quarantine", metric="quarantine_frames", level=True, default=0,
+        optional=True,
+    )  # fmt: skip
+    initializing: int = declare(
+        "neighbours not localized yet (the cold start of estimator.init coarse or unknown)",
+        COUNT, column="initializing", metric="initializing_frames", level=True, default=0,
         optional=True,
     )  # fmt: skip
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import msgpack
@@ -401,7 +402,9 @@ def test_wrong_field_counts(msg: Message, encoding: WireEncoding) -> None:
     f = _fields(msg, encoding)
     # telemetry of older agents had 14 fields (before pgo_skipped), still accepted
     short = f[:13] if isinstance(msg, TelemetryMsg) else f[:-1]
-    for bad in (short, [*f, 0], f[:2]):
+    # poses without bearings leave their optional last field out: one more is bearings
+    extra = [*f, 0, 0] if isinstance(msg, PosesMsg) else [*f, 0]
+    for bad in (short, extra, f[:2]):
         with pytest.raises(MessageError, match="fields, expected"):
             decode(_pack(bad))
 
@@ -809,7 +812,7 @@ def test_telemetry_of_older_agents_without_pgo_skipped_decodes() -> None:
     fields = msgpack.unpackb(encode(tel), raw=False)
     old = decode(msgpack.packb(fields[:14]))
     assert isinstance(old, TelemetryMsg) and old.deadline_misses == 4 and old.pgo_skipped == 0
-    with pytest.raises(MessageError, match=r"expected 20 \(14 from older writers\)"):
+    with pytest.raises(MessageError, match=r"expected 21 \(14 from older writers\)"):
         decode(msgpack.packb(fields[:13]))
 
 
@@ -825,3 +828,19 @@ def test_rotations_at_the_edge_of_their_bounds_round_trip_in_every_encoding() ->
     pvo = PvoMsg(3, 0, np.array([np.pi, -np.pi, 0.0, 0.0, 0.0, 0.0]))
     for encoding in WireEncoding:
         assert isinstance(decode(encode(pvo, encoding)), PvoMsg)
+
+
+def test_poses_bearings_travel_only_when_given() -> None:
+    """The cold start's bearings: an empty array leaves the payload as it was (plan-mode
+    runs keep their bytes), a given one round-trips in every encoding (float16)."""
+    base = PosesMsg(3, 1, np.array([0, 2]), np.ones((2, 3)), np.ones(2), np.array([True, False]),
+                    np.array([4.0, -1.0]))  # fmt: skip
+    b = np.array([[1.0, 0.0, 0.0], [0.0, 0.6, 0.8]])
+    for encoding in WireEncoding:
+        plain = encode(base, encoding)
+        with_b = encode(replace(base, bearings=b), encoding)
+        assert len(with_b) > len(plain)
+        got = decode(with_b)
+        assert isinstance(got, PosesMsg) and np.allclose(got.bearings, b, atol=1e-3)
+        empty = decode(plain)
+        assert isinstance(empty, PosesMsg) and empty.bearings.shape == (0, 3)
