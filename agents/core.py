@@ -25,6 +25,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from agents.coldstart import cold_start
 from agents.neighbours import NeighbourTable, pvo_to_pose
 from agents.pacing import staggered
 from agents.settings import estimator_config, initial_state, make_matcher
@@ -104,6 +105,7 @@ class AgentCounters:
     failures: int = 0  # frames whose matcher or PGO failed (ended with the prior)
     quarantine: int = 0  # neighbours quarantined now
     absent: int = 0  # neighbours whose message of a phase was still missing when it ended
+    initializing: int = 0  # neighbours not localized yet (agents.coldstart)
 
 
 @dataclass(frozen=True)
@@ -138,7 +140,8 @@ class AgentCore:
         self.neighbours = NeighbourTable(scenario.n_drones, drone)
         T, var_t, var_r = initial_state(scenario, drone)
         config = estimator_config(scenario, drone, pgo)
-        matcher = make_matcher(scenario) if matcher is None else matcher
+        self.coldstart = cold_start(scenario, drone)
+        matcher = self.coldstart.matcher(make_matcher(scenario) if matcher is None else matcher)
         self.estimator = LocalEstimator(config, matcher, T, var_t, var_r)
         self.meter = Meter() if meter is None else meter
         self.loss: LossModel | NoLoss = LossModel(scenario) if loss is None else loss
@@ -275,7 +278,7 @@ class AgentCore:
         if msg is None or self.phase is not Phase.PVO:
             raise RuntimeError(f"share() in phase {self.phase}: start a frame first")
         self.phase = Phase.POSES
-        inp = self._frame_input(msg)
+        inp = self.coldstart.frame_input(msg.frame, self._frame_input(msg))
         try:
             fe = self.estimator.predict(inp)
         except ESTIMATOR_ERRORS as err:  # the matcher failed: the frame goes on unmatched
@@ -284,6 +287,7 @@ class AgentCore:
         self._front = fe
         for drone in gross_odometry(fe, inp.fresh, self.estimator.config.uwb_sigma_m):
             self._strike(drone)
+        ranges = self.coldstart.ranges(fe.ids, fe.ranges_m)
         return PosesMsg(
             frame=msg.frame,
             drone=self.drone,
@@ -291,7 +295,8 @@ class AgentCore:
             t=fe.t_i_j.copy(),
             var=fe.var.copy(),
             observed=fe.match.matched.copy(),
-            ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
+            ranges_m=np.where(np.isfinite(ranges), ranges, -1.0),
+            bearings=self.coldstart.bearings(),
         )
 
     def _failed(self, what: str, err: Exception) -> None:
@@ -333,8 +338,11 @@ class AgentCore:
         if due and not optimize:
             self.counters.pgo_skipped += 1
         ran = optimize and due
-        shares = tuple(_share(p) for p in self._credible(self.neighbours.shares(self.frame)))
+        heard = self.coldstart.shares(self.neighbours.shares(self.frame))
+        shares = tuple(_share(p) for p in self._credible(heard))
         est, ran = self._update(shares, ran)
+        self.coldstart.finish(self.frame, self.estimator)
+        self.counters.initializing = self.coldstart.initializing()
         self.counters.frames += 1
         self.counters.quarantine = self.trust.count(self.frame)
         self.phase = Phase.IDLE

@@ -9,12 +9,13 @@ from __future__ import annotations
 import numpy as np
 
 from estimator.geometry import so3_exp
-from estimator.local import EstimatorConfig
+from estimator.local import MAX_VAR_M2, MAX_VAR_RAD2, EstimatorConfig
 from estimator.matching import Matcher, build_matcher
 from estimator.pgo import PgoConfig
 from estimator.propagation import ProcessNoise
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.scenario.formation import takeoff_poses
+from swarm_runtime.scenario.settings import InitMode
 
 INIT_ROT_SIGMA_RAD = float(np.deg2rad(1.0))  # [rad] take-off plan heading uncertainty
 SIMPLE_MATCH_VAR_SCALE = 0.03  # see PgoSettings.observation_var_scale
@@ -69,18 +70,32 @@ def observation_var_scale(scenario: Scenario) -> float:
 
 
 def initial_state(scenario: Scenario, drone: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Take-off plan relative poses with seeded noise: (N,4,4) T_i_j, (N,) var_t, var_r."""
-    n = scenario.n_drones
+    """The first relative poses and their variances: (N,4,4) T_i_j, (N,) var_t, var_r.
+
+    ``estimator.init`` plan: the take-off plan with seeded noise (init_noise_m, 1 degree);
+    coarse: the plan with seeded errors of coarse_position_m per axis and coarse_yaw_deg
+    of yaw, and honest variances; unknown: no prior (identity at the variance caps).
+    """
+    e, n = scenario.estimator, scenario.n_drones
+    if e.init is InitMode.UNKNOWN:
+        return np.tile(np.eye(4), (n, 1, 1)), np.full(n, MAX_VAR_M2), np.full(n, MAX_VAR_RAD2)
     T_W = takeoff_poses(scenario)
     T_W_i_inv = np.linalg.inv(T_W[drone])
     rng = np.random.default_rng([scenario.seed, 7919, drone])
-    sigma = scenario.estimator.init_noise_m
     T = T_W_i_inv[None] @ T_W
+    coarse = e.init is InitMode.COARSE
+    sigma = e.coarse_position_m if coarse else e.init_noise_m
     T[:, :3, 3] += rng.normal(0.0, sigma, (n, 3))
-    T[:, :3, :3] = T[:, :3, :3] @ so3_exp(rng.normal(0.0, INIT_ROT_SIGMA_RAD, (n, 3)))
+    if coarse:
+        rot = np.zeros((n, 3))
+        rot[:, 2] = rng.normal(0.0, np.deg2rad(e.coarse_yaw_deg), n)
+        var_r = np.full(n, min(float(np.deg2rad(e.coarse_yaw_deg)) ** 2, MAX_VAR_RAD2))
+    else:
+        rot = rng.normal(0.0, INIT_ROT_SIGMA_RAD, (n, 3))
+        var_r = np.full(n, INIT_ROT_SIGMA_RAD**2)
+    T[:, :3, :3] = T[:, :3, :3] @ so3_exp(rot)
     T[drone] = np.eye(4)
     var_t = np.full(n, max(sigma**2, 1e-4))
-    var_r = np.full(n, INIT_ROT_SIGMA_RAD**2)
     return T, var_t, var_r
 
 

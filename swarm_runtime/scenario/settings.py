@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -119,9 +120,49 @@ class PgoSettings(Model):
     )
 
 
+class InitMode(StrEnum):
+    """Where an agent's view of its neighbours starts (docs/scenarios.md, cold start)."""
+
+    PLAN = "plan"  # the take-off plan with init_noise_m: every neighbour localized at once
+    COARSE = "coarse"  # the plan off by coarse_position_m and coarse_yaw_deg (seeded)
+    UNKNOWN = "unknown"  # no prior at all
+
+
+class ColdStartSettings(Model):
+    """The cold start (estimator.init coarse or unknown, estimator/coldstart/): a neighbour
+    is initializing, left out of the matcher and the PGO, until ``min_votes`` frames of a
+    ``window_s`` window agree on its pose (from the ranges, the anonymous bearings the
+    drones share while any of them initializes, and both drones' odometry)."""
+
+    window_s: Annotated[float, Field(gt=0.0, le=10.0)] = 1.5
+    min_votes: Annotated[int, Field(ge=2, le=100)] = 4
+    range_max_age_s: Annotated[float, Field(gt=0.0, le=10.0)] = Field(
+        default=1.5,
+        description=(
+            "a pair's last UWB range is used this long [s] (ranges come when they come: "
+            "about 1 Hz per pair in MILUV)"
+        ),
+    )
+
+
 class EstimatorSettings(Model):
     """Agent-side filter settings around the matcher and the PGO."""
 
+    init: InitMode = Field(
+        default=InitMode.PLAN,
+        description=(
+            "plan: start from the take-off plan; coarse: from the plan off by "
+            "coarse_position_m per axis and coarse_yaw_deg of yaw (seeded), localized again "
+            "by the cold start; unknown: no prior, the cold start localizes every neighbour"
+        ),
+    )
+    coarse_position_m: NonNegFloat = Field(
+        default=2.0, description="init coarse: the plan's position error [m per axis, std]"
+    )
+    coarse_yaw_deg: NonNegFloat = Field(
+        default=45.0, description="init coarse: the plan's yaw error [deg, std]"
+    )
+    coldstart: ColdStartSettings = ColdStartSettings()
     init_noise_m: NonNegFloat = Field(
         default=0.1, description="noise of the take-off plan the agents start from [m per axis]"
     )
