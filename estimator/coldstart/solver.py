@@ -37,6 +37,9 @@ from estimator.propagation import ProcessNoise
 MIN_SPREAD_M = 1.0  # [m] a registration needs its points this far apart (horizontally)
 MAX_RESIDUAL_M = 0.5  # [m] and its points to fit within this (RMS)
 ANCHOR_M = 1.0  # [m] a snapshot must place the localized neighbours this close (median)
+MUTUAL_MAX_DRONES = 3  # swarms this small also vote on mutual detections (no ring to fool)
+LEVEL_GATE = 0.15  # two level drones' bearings of each other: |a_z + b_z| below this
+RANGE_SIGMA_M = 0.2  # [m] a real range's error (MILUV: 0.18 m std, docs/results.md)
 
 
 @dataclass(frozen=True)
@@ -44,7 +47,9 @@ class ColdStartConfig:
     """window_frames: candidates are kept this long [frames]; min_votes: agreeing frames a
     neighbour needs; vote_share: ... and this fraction of its frames with a candidate;
     mirror_ratio: a mirror image is chosen when its votes outnumber the other's by this
-    factor (plus min_votes); range_max_age_frames: a pair's last range is used this long."""
+    factor (plus min_votes); range_max_age_frames: a pair's last range is used this long;
+    pair_window_frames: the window of the mutual-detection candidates (small swarms), whose
+    agreeing candidates must span pair_travel_m of the neighbour's own horizontal motion."""
 
     n_drones: int
     self_id: int
@@ -54,6 +59,8 @@ class ColdStartConfig:
     vote_share: float = 0.6
     mirror_ratio: float = 1.3
     range_max_age_frames: int = 15
+    pair_window_frames: int = 100
+    pair_travel_m: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -139,6 +146,8 @@ class ColdStart:
         self.mirror: int | None = 1 if n <= 2 else None  # two drones have no mirror image
         self._layout = np.full((n, 2), np.nan)
         self._since = 2**62  # the frame of the first snapshot
+        small = n <= MUTUAL_MAX_DRONES
+        self.pairs = PoseVotes(n, config.pair_window_frames, config.noise) if small else None
 
     @property
     def initializing(self) -> np.ndarray:
@@ -167,11 +176,17 @@ class ColdStart:
         for v in self._live():
             v.propagate(frame, dT_self, dT_others)
         self._add_layout(frame, bearings, estimates)
+        if self.pairs is not None:
+            self.pairs.propagate(frame, dT_self, dT_others)
+            self._add_mutual(frame, bearings)
         if self.mirror is not None:
             self._add_registrations(frame, estimates, shares)
         else:
             self._choose_mirror(frame)
-        return [] if self.mirror is None else self._localize(frame)
+        found = [] if self.mirror is None else self._localize(frame, self.votes[self.mirror])
+        if self.pairs is not None:
+            found += self._localize(frame, self.pairs, self.config.pair_travel_m)
+        return found
 
     def _live(self) -> list[PoseVotes]:
         return list(self.votes.values()) if self.mirror is None else [self.votes[self.mirror]]
@@ -248,13 +263,44 @@ class ColdStart:
                 self.mirror = m
                 del self.votes[-m]
 
-    def _localize(self, frame: int) -> list[Localized]:
+    def _add_mutual(self, frame: int, bearings: dict[int, np.ndarray]) -> None:
+        """Small swarms (:data:`MUTUAL_MAX_DRONES`): a candidate from every pair of the
+        observer's detection a and the neighbour's b whose elevations agree (level
+        drones: a_z = -b_z), with the pair's last range d: t = d a, yaw = az(-a) - az(b)
+        (R b points along -a). A ring's parallel chords make such pairs agree wrongly
+        for seconds, so larger swarms leave them to the layout."""
+        c, i = self.config, self.config.self_id
+        assert self.pairs is not None
+        dist, fresh = (
+            self.ranges.matrix(frame, c.range_max_age_frames),
+            self.ranges.matrix(frame, 1),
+        )
+        a = bearings.get(i, np.zeros((0, 3)))
+        for j in self.initializing:
+            if np.isfinite(fresh[i, j]):
+                self.pairs.check_range(int(j), frame, float(fresh[i, j]), RANGE_SIGMA_M)
+            b = bearings.get(int(j), np.zeros((0, 3)))
+            if not np.isfinite(dist[i, j]) or not len(a) or not len(b):
+                continue
+            ia, ib = np.nonzero(np.abs(a[:, None, 2] + b[None, :, 2]) < LEVEL_GATE)
+            yaw = np.arctan2(-a[ia, 1], -a[ia, 0]) - np.arctan2(b[ib, 1], b[ib, 0])
+            for y, t in zip(yaw, dist[i, j] * a[ia], strict=True):
+                T, valid = np.tile(np.eye(4), (c.n_drones, 1, 1)), np.zeros(c.n_drones, bool)
+                T[j], valid[j] = level_pose(np.array(y), t), True
+                self.pairs.add(frame, T, valid, valid)
+
+    def _localize(self, frame: int, votes: PoseVotes, travel_m: float = 0.0) -> list[Localized]:
+        """The neighbours whose votes in ``votes`` agree enough, over ``travel_m`` of their
+        own horizontal motion at least (mutual candidates: two drones that both see the
+        third make a heading turned by 180 degrees that holds until they move: a take-off
+        only climbs)."""
         c = self.config
-        assert self.mirror is not None
         out = []
         for j in self.initializing:
-            vote = self.votes[self.mirror].vote(int(j), frame)
+            vote = votes.vote(int(j), frame)
             if vote is None or vote.count < c.min_votes or vote.count < c.vote_share * vote.frames:
+                continue
+            if vote.travel_m < travel_m:
                 continue
             self.localized[j] = True
             out.append(Localized(int(j), vote.T, vote.cov))

@@ -38,12 +38,14 @@ TILT_VAR_RAD2 = float(np.deg2rad(3.0) ** 2)  # [rad^2] roll and pitch: level fli
 class Vote:
     """Neighbour j's vote: ``count`` agreeing frames out of ``frames`` with a candidate,
     their fused pose (4, 4) T_i_j at the current frame and its (6, 6) covariance over
-    [phi (rad), t (m)] (the estimator's convention)."""
+    [phi (rad), t (m)] (the estimator's convention); ``travel_m``: how far the neighbour
+    moved horizontally since the oldest agreeing candidate [m; its own odometry]."""
 
     count: int
     frames: int
     T: np.ndarray
     cov: np.ndarray
+    travel_m: float = 0.0
 
 
 @dataclass
@@ -58,6 +60,7 @@ class PoseVotes:
     poses: list[np.ndarray] = field(default_factory=list)  # (N, 4, 4) T_i_j per candidate set
     valid: list[np.ndarray] = field(default_factory=list)  # (N,) bool
     height: list[np.ndarray] = field(default_factory=list)  # (N,) bool, height known
+    moved: list[np.ndarray] = field(default_factory=list)  # (N, 4, 4) each drone's motion since
 
     def propagate(self, frame: int, dT_self: np.ndarray, dT_others: np.ndarray) -> None:
         """Carry every candidate to ``frame`` with the increments of that frame.
@@ -70,6 +73,7 @@ class PoseVotes:
         self.poses = [inv_i[None] @ self.poses[k] @ dT_others for k in keep]
         self.valid = [self.valid[k] for k in keep]
         self.height = [self.height[k] for k in keep]
+        self.moved = [self.moved[k] @ dT_others for k in keep]
 
     def add(self, frame: int, T: np.ndarray, valid: np.ndarray, height: np.ndarray) -> None:
         """Candidates of ``frame``: (N, 4, 4) poses, (N,) valid, (N,) height known."""
@@ -78,6 +82,20 @@ class PoseVotes:
             self.poses.append(np.array(T, dtype=float))
             self.valid.append(np.array(valid, dtype=bool))
             self.height.append(np.array(height, dtype=bool))
+            self.moved.append(np.tile(np.eye(4), (len(valid), 1, 1)))
+
+    def check_range(self, j: int, frame: int, range_m: float, sigma_m: float) -> None:
+        """Drop neighbour ``j``'s candidates whose distance disagrees with its range of
+        this ``frame`` [m] (std ``sigma_m``) by more than GATE_SIGMAS, given their drift
+        since their frames: a wrong heading carries the neighbour the wrong way, and its
+        distance drifts off the ranges that come later."""
+        for k, f in enumerate(self.frames):
+            if not self.valid[k][j]:
+                continue
+            var = sigma_m**2 + 2.0 * (frame - f) * self.noise.trans_sigma_m**2
+            if abs(np.linalg.norm(self.poses[k][j, :3, 3]) - range_m) > GATE_SIGMAS * np.sqrt(var):
+                self.valid[k] = self.valid[k].copy()
+                self.valid[k][j] = False
 
     def vote(self, j: int, frame: int) -> Vote | None:
         """Neighbour ``j``'s vote at ``frame`` (None without a candidate)."""
@@ -91,7 +109,9 @@ class PoseVotes:
         members = _clique(agree, agree[best])
         known = np.array([self.height[k][j] for k in rows])[members]
         pose, cov = self._fuse(T[members], frame - f[members], known)
-        return Vote(len(set(f[members])), len(set(f)), pose, cov)
+        oldest = rows[int(np.flatnonzero(members)[np.argmin(f[members])])]
+        travel = float(np.linalg.norm(self.moved[oldest][j, :2, 3]))
+        return Vote(len(set(f[members])), len(set(f)), pose, cov, travel)
 
     def _agreement(self, T: np.ndarray, f: np.ndarray) -> np.ndarray:
         """(C, C) bool: candidate pairs within GATE_SIGMAS of each other, horizontally
