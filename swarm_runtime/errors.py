@@ -27,3 +27,8 @@ class ReportError(SwarmError):
 
 class SecurityError(SwarmError):
     """Certificates or TLS / access-control settings are missing or wrong (exit status 2)."""
+
+
+class DatasetError(SwarmError):
+    """A dataset to import is missing a file, or a file is empty, lacks a column, holds a
+    value that is not a number, or its clock runs backwards or stops (exit status 2)."""

@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     nodes.add_parsers(sub)
     nodes.add_certs_parser(sub)
     view.add_parsers(sub)
+    __import__("swarm_runtime.cli.datasets", fromlist=["*"]).add_parsers(sub)  # import, uwb-errors
     add_train_command(sub)
     add_bench_command(sub)
     return p

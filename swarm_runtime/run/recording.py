@@ -111,7 +111,16 @@ def _foxglove_channels(writer: Writer, scenario: Scenario, run_id: str) -> Any:
 class McapRecorder:
     """Writes one ``recording.mcap``; feed it wire payloads in arrival order."""
 
-    def __init__(self, path: Path, scenario: Scenario, run_id: str, network: str) -> None:
+    def __init__(
+        self,
+        path: Path,
+        scenario: Scenario,
+        run_id: str,
+        network: str,
+        extra: dict[str, str] | None = None,
+    ) -> None:
+        """extra: more entries of the ``swarm.run`` metadata record (``swarm import``: the
+        dataset, what it kept and what was synthesized)."""
         self.path = path
         self._ns_per_frame = 1e9 / scenario.rate_hz
         self._file: IO[bytes] = path.open("wb")
@@ -132,7 +141,7 @@ class McapRecorder:
             "pgo": str(scenario.pgo.enabled).lower(),
             "started_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         }
-        self._writer.add_metadata(METADATA_NAME, info)
+        self._writer.add_metadata(METADATA_NAME, info | (extra or {}))
         self._file.flush()
         self._schemas: dict[type, int] = {}
         self._channels: dict[str, int] = {}
