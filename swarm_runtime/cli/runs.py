@@ -193,6 +193,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     rp.add_argument("--matcher", help="none | simple@T | learned (default: the recorded one)")
     rp.add_argument("--no-pgo", action="store_true", help="front end only (the PGO ablation)")
     rp.add_argument("--offline", action="store_true", help="every agent in this process")
+    rp.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a field of the recorded scenario, e.g. --set estimator.init=unknown",
+    )
     rp.add_argument("--out", help="run directory (default runs/<name>-replay-<time>)")
     rp.add_argument("--force", action="store_true", help="write into a non-empty --out")
     rp.set_defaults(func=cmd_replay)

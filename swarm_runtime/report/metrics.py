@@ -120,6 +120,7 @@ class RunMetrics(_Doc):
     realtime_factor: float | None  # simulated over wall time
     frames_finished: int | None = None
     outcome: Outcome | None = None
+    dataset: dict[str, Any] | None = None  # a replayed import: its source, kept, synthesized
 
 
 def estimate_errors(est: Table) -> np.ndarray:
@@ -268,6 +269,7 @@ def compute_metrics(data: RunData) -> RunMetrics:
         "realtime_factor": covered_s / wall if wall is not None and wall > 0 else None,
         "frames_finished": info.frames_finished,
         "outcome": info.outcome,
+        "dataset": info.dataset,
     }
     return RunMetrics.model_validate(to_json_safe(doc))
 

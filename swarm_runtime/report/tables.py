@@ -57,6 +57,7 @@ class RunInfo(BaseModel):
     overhead_model: dict[str, Any] | None = None
     frames_finished: int | None = None  # by every agent that should (older runs: unknown)
     outcome: dict[str, Any] | None = None  # {code, reason}: how the run ended
+    dataset: dict[str, Any] | None = None  # an imported recording's source (swarm import)
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ same PGO setting: the replay's estimates equal the original run's.
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 from collections.abc import Iterable
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from swarm_runtime.run.offline import run_offline
+from swarm_runtime.run.recorder import write_json_atomic
 from swarm_runtime.run.recording import Recording
 from swarm_runtime.run.result import OnProgress, RunResult
 from swarm_runtime.scenario import Scenario, apply_overrides, dump_scenario, scenario_from_dict
@@ -53,12 +55,31 @@ def replay(
     scenario_file.write_text(dump_scenario(scenario), encoding="utf-8")
     if offline:
         pgo = scenario.pgo.enabled
-        return run_offline(scenario, run_dir, pgo, on_progress=on_progress, feed=recording.frames)
-    from swarm_runtime.run.launch import run_swarm  # imports Zenoh
+        result = run_offline(scenario, run_dir, pgo, on_progress=on_progress, feed=recording.frames)
+    else:
+        from swarm_runtime.run.launch import run_swarm  # imports Zenoh
 
-    feeder = [sys.executable, "-m", "swarm_runtime.cli", "feed", str(recording.path.resolve())]
-    feeder += ["--scenario", str(scenario_file)]
-    return run_swarm(scenario, scenario_file, run_dir, on_progress, feeder_argv=feeder)
+        feeder = [sys.executable, "-m", "swarm_runtime.cli", "feed", str(recording.path.resolve())]
+        feeder += ["--scenario", str(scenario_file)]
+        result = run_swarm(scenario, scenario_file, run_dir, on_progress, feeder_argv=feeder)
+    note_dataset(run_dir, recording.metadata)
+    return result
+
+
+def note_dataset(run_dir: Path, metadata: dict[str, str]) -> None:
+    """run.json's ``dataset`` (the report copies it to metrics.json): which dataset an
+    imported recording (``swarm import``) came from, what it kept and what was
+    synthesized; nothing for a recording of a simulated run."""
+    if "dataset" not in metadata or not (run_dir / "run.json").is_file():
+        return
+    info = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
+    info["dataset"] = {
+        "name": metadata["dataset"],
+        "source": metadata.get("dataset_source", ""),
+        "synthesized": json.loads(metadata.get("synthesized", "[]")),
+        "kept": json.loads(metadata.get("kept", "[]")),
+    }
+    write_json_atomic(run_dir / "run.json", info)
 
 
 def run_feeder(
