@@ -34,6 +34,7 @@ class DroneRow:
     rpe_m: float = float("nan")
     rejected: int = 0  # payloads this agent rejected (malformed or out of bounds)
     quarantine: int = 0  # neighbours this agent has quarantined now
+    initializing: int = 0  # neighbours this agent has not localized yet (cold start)
 
     def rates(self, now: float) -> tuple[float, float, float]:
         """(frames/s, tx B/s, rx B/s) over the last WINDOW_S seconds of wall time."""
@@ -94,6 +95,7 @@ class Monitor:
             row.latency_ms = msg.latency_ms
             row.rejected = msg.rejected + msg.out_of_bounds
             row.quarantine = msg.quarantine
+            row.initializing = msg.initializing
             rel = self.truth.get(msg.frame)
             if rel is not None and rel.shape[0] == msg.t_est.shape[0]:
                 err = np.delete(msg.t_est - rel[msg.drone], msg.drone, axis=0)
@@ -104,7 +106,7 @@ class Monitor:
         now = time.monotonic()
         out = [
             f"{'drone':>5} {'alive':>5} {'frame':>6} {'Hz':>5} {'tx B/s':>8} {'rx B/s':>8}"
-            f" {'lat ms':>7} {'RPE m':>6} {'rej':>4} {'quar':>4}"
+            f" {'lat ms':>7} {'RPE m':>6} {'rej':>4} {'quar':>4} {'init':>4}"
         ]
         with self.lock:
             for j in sorted(self.rows):
@@ -115,5 +117,6 @@ class Monitor:
                 out.append(
                     f"{j:>5} {'yes' if r.alive else 'no':>5} {r.frame:>6} {hz:>5.1f}"
                     f" {tx:>8.0f} {rx:>8.0f} {lat:>7} {rpe:>6} {r.rejected:>4} {r.quarantine:>4}"
+                    f" {r.initializing:>4}"
                 )
         return out
