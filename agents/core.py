@@ -24,6 +24,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from agents.coldstart import cold_start
 from agents.counters import TELEMETRY_COUNTERS, AgentCounters, Ages
 from agents.door import Door, Event
 from agents.neighbours import AMEND_FRAMES, pvo_to_pose
@@ -98,7 +99,8 @@ class AgentCore(Door):
         super().__init__(scenario, drone, meter, loss)
         T, var_t, var_r = initial_state(scenario, drone)
         config = estimator_config(scenario, drone, pgo)
-        matcher = make_matcher(scenario) if matcher is None else matcher
+        self.coldstart = cold_start(scenario, drone)
+        matcher = self.coldstart.matcher(make_matcher(scenario) if matcher is None else matcher)
         self.estimator = LocalEstimator(config, matcher, T, var_t, var_r)
         self.phase = Phase.IDLE
         self._front: FrontEnd | None = None
@@ -143,7 +145,7 @@ class AgentCore(Door):
             raise RuntimeError(f"share() in phase {self.phase}: start a frame first")
         self.phase = Phase.POSES
         self._amend()
-        inp = self._frame_input(msg)
+        inp = self.coldstart.frame_input(msg.frame, self._frame_input(msg))
         try:
             fe = self.estimator.predict(inp)
         except ESTIMATOR_ERRORS as err:  # the matcher failed: the frame goes on unmatched
@@ -152,6 +154,7 @@ class AgentCore(Door):
         self._front = fe
         for drone in gross_odometry(fe, inp.fresh, self.estimator.config.uwb_sigma_m):
             self._strike(drone)
+        ranges = self.coldstart.ranges(fe.ids, fe.ranges_m)
         return PosesMsg(
             frame=msg.frame,
             drone=self.drone,
@@ -159,7 +162,8 @@ class AgentCore(Door):
             t=fe.t_i_j.copy(),
             var=fe.var.copy(),
             observed=fe.match.matched.copy(),
-            ranges_m=np.where(np.isfinite(fe.ranges_m), fe.ranges_m, -1.0),
+            ranges_m=np.where(np.isfinite(ranges), ranges, -1.0),
+            bearings=self.coldstart.bearings(),
         )
 
     def skip_share(self) -> None:
@@ -172,7 +176,7 @@ class AgentCore(Door):
             raise RuntimeError(f"skip_share() in phase {self.phase}: start a frame first")
         self.phase = Phase.POSES
         self._amend()
-        inp = self._frame_input(msg)
+        inp = self.coldstart.frame_input(msg.frame, self._frame_input(msg))
         self._front = self.estimator.predict(replace(inp, bearings=np.zeros((0, 3))))
         self.counters.coasted += 1
 
@@ -231,13 +235,18 @@ class AgentCore(Door):
             self.counters.pgo_skipped += 1
         ran = optimize and due
         noise = self.estimator.config.noise
-        shares = self._credible(usable_shares(self.neighbours, self.frame, self._front, noise))
+        heard = usable_shares(
+            self.neighbours, self.frame, self._front, noise, self.coldstart.shares
+        )
+        shares = self._credible(heard)
         for sh in shares:
             self.ages.share[sh.share.src] = self.ages.of(self.frame, self.frame - sh.age)
         est, ran = self._update(tuple(sh.share for sh in shares), ran)
         self._gains[self.frame] = self.estimator.gain
         for old in [k for k in self._gains if k <= self.frame - AMEND_FRAMES]:
             del self._gains[old]
+        self.coldstart.finish(self.frame, self.estimator)
+        self.counters.initializing = self.coldstart.initializing()
         self.counters.frames += 1
         self.counters.quarantine = self.trust.count(self.frame)
         self.phase = Phase.IDLE

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,13 +38,19 @@ def as_share(p: PosesMsg) -> Share:
 
 
 def usable_shares(
-    table: NeighbourTable, frame: int, front: FrontEnd | None, noise: ProcessNoise
+    table: NeighbourTable,
+    frame: int,
+    front: FrontEnd | None,
+    noise: ProcessNoise,
+    heard: Callable[[list[PosesMsg]], list[PosesMsg]] = list,
 ) -> list[Aged]:
     """The neighbours' latest front ends for ``frame``, each brought to it through the
     odometry in ``table``, with the rotations of this frame's ``front`` (the observer's
-    propagated estimate); a late one is left out without a front end to bring it by."""
+    propagated estimate); a late one is left out without a front end to bring it by.
+    ``heard``: what of the messages the PGO may use (the cold start's filter,
+    :mod:`agents.coldstart`)."""
     out = []
-    for p in table.shares(frame, MAX_SHARE_AGE):
+    for p in heard(table.shares(frame, MAX_SHARE_AGE)):
         age = frame - p.frame
         sh: Share | None = as_share(p)
         if age > 0 and sh is not None:

@@ -21,6 +21,7 @@ import numpy as np
 from swarm_runtime.wire.fields import (
     COUNT,
     DRONE,
+    F16,
     F32,
     F64,
     FRAME,
@@ -161,6 +162,13 @@ class PosesMsg:
         factory=lambda: np.zeros(0, dtype=np.float32),
         bound=(-1.0, MAX_RANGE_M),
     )
+    bearings: np.ndarray = declare(
+        "the sender's anonymous detection bearings, sent only while it still initializes a "
+        "neighbour (estimator.init coarse or unknown: the cold start); (0, 3) = not sent, "
+        "and then left out of the payload",
+        Array(("D", 3), F16), "", "sender body frame", ("D", 3),
+        optional=True, factory=lambda: np.zeros((0, 3)), bound=(-1.001, 1.001),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -271,6 +279,11 @@ class TelemetryMsg:
         "int, age at use of each j's front end used this frame, -1 = none",
         Array(("N?",), I16, lo=-1, hi=MAX_AGE_MS), "ms", shape=("N?",), optional=True,
         factory=lambda: np.zeros(0, dtype=np.int64),
+    )  # fmt: skip
+    initializing: int = declare(
+        "neighbours not localized yet (the cold start of estimator.init coarse or unknown)",
+        COUNT, column="initializing", metric="initializing_frames", level=True, default=0,
+        optional=True,
     )  # fmt: skip
 
 
