@@ -373,8 +373,9 @@ def pin_to_cpu(cpu: int) -> bool:
     return True
 
 
-def load_solver() -> None:
-    """Import the PGO solver (scipy.optimize and friends, about 0.25 s).
+def load_solver(scenario: Scenario) -> None:
+    """Import the PGO solver (scipy.linalg and friends, about 0.3 s; scipy.optimize only
+    for the least_squares solvers, another 0.2 s).
 
     The estimator imports it lazily (:func:`estimator.local.solve`), so tools that only
     build estimators skip scipy. An agent loads it in :func:`join` before it declares its
@@ -383,6 +384,8 @@ def load_solver() -> None:
     agents on 2 cores miss the deadlines of the first 17 realtime frames.
     """
     importlib.import_module("estimator.pgo.solver")
+    if scenario.pgo.solver != "gauss-newton":
+        importlib.import_module("scipy.optimize")
 
 
 def join(scenario: Scenario, drone: int, bus: Bus, run_id: str, rejoin: bool = False) -> Agent:
@@ -390,7 +393,7 @@ def join(scenario: Scenario, drone: int, bus: Bus, run_id: str, rejoin: bool = F
     (:mod:`agents.rehearsal`: the first calls' costs are paid before the flight), declare
     the agent's keys (ready)."""
     agent = Agent(scenario, drone, bus, run_id, rejoin=rejoin)
-    load_solver()
+    load_solver(scenario)
     rehearse(scenario, drone, agent.core.estimator.matcher)
     agent.declare()
     return agent

@@ -75,6 +75,8 @@ class NeighbourTable:
         self.table = {j: Neighbour(j) for j in range(n) if j != self_id}
         self.propagated = -1  # the last frame :meth:`increments` was asked for
         self.own: dict[int, np.ndarray] = {}  # frame -> this drone's own increment (6,)
+        # (drone, since, upto) -> chain, read-only; emptied whenever an increment changes
+        self._chains: dict[tuple[int, int, int], np.ndarray | None] = {}
 
     def on_pvo(self, msg: PvoMsg) -> Amendment | None:
         """Take a neighbour's increment; an :class:`Amendment` if propagation already
@@ -82,6 +84,7 @@ class NeighbourTable:
         nb = self.table.get(msg.drone)
         if nb is None or msg.frame in nb.real:
             return None
+        self._chains.clear()
         pvo = np.asarray(msg.pvo, dtype=float)
         nb.real[msg.frame] = pvo
         nb.last_pvo_frame = max(nb.last_pvo_frame, msg.frame)
@@ -110,10 +113,12 @@ class NeighbourTable:
         nb = self.table.get(drone)
         if nb is not None:
             nb.recent, nb.share, nb.real, nb.used = [], None, {}, {}
+            self._chains.clear()
 
     def increments(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
         """(N, 4, 4) increments for ``frame`` (held where lost) and (N,) bool fresh; what
         was used is kept for the amendments of :meth:`on_pvo`."""
+        self._chains.clear()
         fresh = np.ones(self.n, dtype=bool)
         pvo = np.zeros((self.n, 6))  # the identity for us and for neighbours never heard
         for j, nb in self.table.items():
@@ -132,14 +137,19 @@ class NeighbourTable:
     def on_own(self, frame: int, pvo: np.ndarray) -> None:
         """This drone's own increment of ``frame`` (6,), for bringing shares forward."""
         self.own[frame] = np.asarray(pvo, dtype=float)
+        self._chains.clear()
         for k in [k for k in self.own if k <= frame - AMEND_FRAMES]:
             del self.own[k]
 
     def chain(self, drone: int, since: int, upto: int) -> np.ndarray | None:
         """(4, 4) ``drone``'s motion from frame ``since`` to ``upto`` (the product of its
         increments since+1 .. upto, in its body frame at ``since``); None where one of them
-        is not known (older than the table keeps)."""
-        T = np.eye(4)
+        is not known (older than the table keeps). Read-only: the table keeps it until an
+        increment changes (every share of a frame asks for the same chains)."""
+        key = (drone, since, upto)
+        if key in self._chains:
+            return self._chains[key]
+        incs = []
         for k in range(since + 1, upto + 1):
             if drone == self.self_id:
                 inc = self.own.get(k)
@@ -147,8 +157,15 @@ class NeighbourTable:
                 nb = self.table.get(drone)
                 inc = None if nb is None else (nb.real.get(k) if k in nb.real else nb.used.get(k))
             if inc is None:
-                return None
-            T = T @ pvo_to_pose(inc)
+                break
+            incs.append(inc)
+        T: np.ndarray | None = None
+        if len(incs) == max(upto - since, 0):
+            T = np.eye(4)
+            for P in pvo_to_pose(np.array(incs).reshape(-1, 6)):
+                T = T @ P
+            T.flags.writeable = False
+        self._chains[key] = T
         return T
 
     def shares(self, frame: int, max_age: int = 0) -> list[PosesMsg]:

@@ -43,8 +43,9 @@ solve (preconditioned, allocator tuned as in the agents) against 25 ms (exact).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.optimize import OptimizeResult, least_squares
 
 from estimator.geometry import so3_exp
 from estimator.pgo.gauss_newton import Iterations, solve_gauss_newton
@@ -52,7 +53,9 @@ from estimator.pgo.graph import ROBUST_METHODS, PgoConfig, PoseGraph, SolveResul
 from estimator.pgo.linalg import Posterior, posterior
 from estimator.pgo.problem import Problem
 from estimator.pgo.robust import Loss, irls_rows, masked_huber
-from estimator.pgo.whitened import solve_whitened
+
+if TYPE_CHECKING:  # scipy.optimize is loaded by the least_squares paths only (0.2 s)
+    from scipy.optimize import OptimizeResult
 
 
 def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
@@ -79,6 +82,8 @@ def solve(graph: PoseGraph, config: PgoConfig | None = None) -> SolveResult:
     elif config.solver == "exact":
         x, (cov, cov_joint), res = _solve_exact(prob, x0, huber, config)
     else:
+        from estimator.pgo.whitened import solve_whitened
+
         x, (cov, cov_joint), res = solve_whitened(prob, x0, huber, config)
     phi, t, _ = prob.unpack(x)
     var = np.diagonal(cov, axis1=1, axis2=2)
@@ -99,6 +104,8 @@ def _solve_exact(
     prob: Problem, x0: np.ndarray, huber: Loss | None, config: PgoConfig
 ) -> tuple[np.ndarray, Posterior, OptimizeResult]:
     """least_squares in x with the exact trust-region solver; as :func:`solve_whitened`."""
+    from scipy.optimize import least_squares
+
     res = least_squares(prob.residual, x0, jac=prob.jacobian, **config.least_squares_options(huber))
     J = irls_rows(np.asarray(res.jac), res.fun, prob.robust_mask, config)
     return res.x, posterior(J, prob.g.n_vars, joint=prob.joint), res

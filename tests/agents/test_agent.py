@@ -15,10 +15,14 @@ import sys
 from agents.agent import load_solver
 from agents.core import AgentCore
 from swarm_runtime.scenario import load_scenario
-core = AgentCore(load_scenario("scenarios/forest-8.yaml", ["matcher=learned"]), 0)
+scenario = load_scenario("scenarios/forest-8.yaml", ["matcher=learned"])
+core = AgentCore(scenario, 0)
 assert not [m for m in sys.modules if m.startswith("scipy")], "scipy imported at start"
-load_solver()
-assert "estimator.pgo.solver" in sys.modules and "scipy.optimize" in sys.modules
+load_solver(scenario)  # gauss-newton, the default: scipy.linalg, not scipy.optimize
+assert "estimator.pgo.solver" in sys.modules and "scipy.linalg" in sys.modules
+assert "scipy.optimize" not in sys.modules
+load_solver(load_scenario("scenarios/forest-8.yaml", ["pgo.solver=preconditioned"]))
+assert "scipy.optimize" in sys.modules
 from estimator.pgo import solve
 from estimator.pgo.solver import solve as solver_solve
 assert solve is solver_solve  # the package's lazy name is the function, not the module
