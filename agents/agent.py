@@ -163,7 +163,9 @@ class Agent:
         newest frame whose sensors came): an increment older than the amendments reach
         (``AMEND_FRAMES``), a front end older than ``MAX_SHARE_AGE`` or, of one
         neighbour's front ends of frames before ``now``, all but the newest. Those are
-        counted late (:meth:`_count_late`), never handed to the core."""
+        counted late without being decoded (one peek at their frame): a realtime agent a
+        frame behind gets every neighbour's front end twice, and decoding the older ones
+        cost a quarter of its main thread (forest-16 on 2 cores, profiled)."""
         if now < 0:
             return items
         newest: dict[str, int] = {}
@@ -180,20 +182,10 @@ class Agent:
                 or (it.topic == Topic.POSES and f < min(now, newest[it.key]))
             )
             if old:
-                self._count_late(it)
+                self.counters.late += 1
             else:
                 keep.append(it)
         return keep
-
-    def _count_late(self, item: Inbound) -> None:
-        """A message too old to be used: decoded all the same, so that a malformed one is
-        counted rejected (and struck against its sender) and only a valid one late."""
-        try:
-            decode(item.payload)
-        except MessageError as err:
-            self.core.reject(item.key, str(err), isinstance(err, BoundsError))
-            return
-        self.counters.late += 1
 
     def _dispatch(self, item: Inbound, coast: bool = False) -> None:
         """Decode and hand one sample to the core's door; act on what it asks

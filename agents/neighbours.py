@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estimator.geometry import pose_from_rotvec
+from estimator.geometry import pose_from_rotvec, pose_inv
 from swarm_runtime.wire import PosesMsg, PvoMsg
 
 
@@ -41,6 +41,7 @@ class Neighbour:
 
     real: frame -> the increment that arrived (the last AMEND_FRAMES + HOLD_WINDOW frames).
     used: frame -> the increment propagation used (the last AMEND_FRAMES frames).
+    used_pose: frame -> its pose (4, 4), made with the frame's (amendments multiply them).
     """
 
     drone: int
@@ -49,6 +50,7 @@ class Neighbour:
     share: PosesMsg | None = None
     real: dict[int, np.ndarray] = field(default_factory=dict)
     used: dict[int, np.ndarray] = field(default_factory=dict)
+    used_pose: dict[int, np.ndarray] = field(default_factory=dict)
 
     def stale_frames(self, frame: int) -> int:
         """Frames since the last increment arrived (0 = fresh this frame)."""
@@ -92,15 +94,18 @@ class NeighbourTable:
         for k in frames[: -(AMEND_FRAMES + HOLD_WINDOW)]:
             del nb.real[k]
         nb.recent = [nb.real[k] for k in frames[-HOLD_WINDOW:] if k in nb.real]
-        held = nb.used.get(msg.frame)
+        held = nb.used_pose.get(msg.frame)
         if held is None or msg.frame > self.propagated:
             return None
-        nb.used[msg.frame] = pvo
+        real = pvo_to_pose(pvo)
+        nb.used[msg.frame], nb.used_pose[msg.frame] = pvo, real
         chain = np.eye(4)  # the increments propagation used since (amended ones real)
         for k in range(msg.frame + 1, self.propagated + 1):
-            chain = chain @ pvo_to_pose(nb.used.get(k, np.zeros(6)))
-        fix = np.linalg.inv(pvo_to_pose(held)) @ pvo_to_pose(pvo)
-        return Amendment(msg.drone, msg.frame, np.linalg.inv(chain) @ fix @ chain)
+            P = nb.used_pose.get(k)
+            if P is not None:
+                chain = chain @ P
+        fix = pose_inv(held) @ real
+        return Amendment(msg.drone, msg.frame, pose_inv(chain) @ fix @ chain)
 
     def on_poses(self, msg: PosesMsg) -> None:
         nb = self.table.get(msg.drone)
@@ -112,7 +117,7 @@ class NeighbourTable:
         held still until it is heard again."""
         nb = self.table.get(drone)
         if nb is not None:
-            nb.recent, nb.share, nb.real, nb.used = [], None, {}, {}
+            nb.recent, nb.share, nb.real, nb.used, nb.used_pose = [], None, {}, {}, {}
             self._chains.clear()
 
     def increments(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
@@ -128,11 +133,16 @@ class NeighbourTable:
                 pvo[j] = got
             elif nb.recent:
                 pvo[j] = np.mean(nb.recent, axis=0)
-            nb.used[frame] = pvo[j]
-            for k in [k for k in nb.used if k <= frame - AMEND_FRAMES]:
-                del nb.used[k]
+        poses = pvo_to_pose(pvo)
+        gone = frame - AMEND_FRAMES
+        for j, nb in self.table.items():
+            nb.used[frame], nb.used_pose[frame] = pvo[j], poses[j]
+            if gone in nb.used or len(nb.used) > AMEND_FRAMES:
+                for k in [k for k in nb.used if k <= gone]:
+                    del nb.used[k]
+                    nb.used_pose.pop(k, None)
         self.propagated = frame
-        return pvo_to_pose(pvo), fresh
+        return poses, fresh
 
     def on_own(self, frame: int, pvo: np.ndarray) -> None:
         """This drone's own increment of ``frame`` (6,), for bringing shares forward."""

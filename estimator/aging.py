@@ -60,16 +60,15 @@ def bring_forward(
     t = np.asarray(share.t, dtype=float).reshape(-1, 3)
     R_s_now = rotation(share.src).T  # R_s_i(k): the sender's frame from ours, now
     R_back = D_s[:3, :3]  # s at k' <- s at k
-    keep = np.zeros(ids.size, dtype=bool)
+    chains = [chain(int(j)) for j in ids]
+    keep = np.array([D is not None for D in chains], dtype=bool)
     out = t.copy()
-    for k, j in enumerate(ids):
-        D_j = chain(int(j))
-        if D_j is None:
-            continue
-        R_s_j_then = R_back @ R_s_now @ rotation(int(j)) @ D_j[:3, :3].T
-        p = t[k] + R_s_j_then @ D_j[:3, 3]
-        out[k] = D_s[:3, :3].T @ (p - D_s[:3, 3])
-        keep[k] = True
+    if keep.any():
+        D = np.stack([c for c in chains if c is not None])  # (K, 4, 4) the kept targets'
+        R_j = np.stack([rotation(int(j)) for j in ids[keep]])  # (K, 3, 3) R_i_j now
+        R_s_j_then = R_back @ R_s_now @ R_j @ np.swapaxes(D[:, :3, :3], 1, 2)
+        p = t[keep] + (R_s_j_then @ D[:, :3, 3, None])[..., 0]
+        out[keep] = (p - D_s[:3, 3]) @ D_s[:3, :3]  # D_s^T (p - t_s), row-wise
     lever = np.linalg.norm(t, axis=1)
     var = np.asarray(share.var, dtype=float).reshape(-1) + age * (
         2.0 * noise.trans_sigma_m**2 + (noise.rot_sigma_rad * lever) ** 2

@@ -33,12 +33,16 @@ mode: realtime
 formation: {drones: 2, radius_m: 3.0}
 trajectory: {start_m: [-20, 0], length_m: 40}
 """
+# Mutations keep a frame ahead of the agent: a payload of a frame it has passed is not
+# read but counted late (agents/agent.py, Agent._useful), so only these are each read
+# and counted rejected or out of bounds (a valid one: beyond the run, out of bounds).
+FAR = 60_000
 VALID = [
-    encode(PvoMsg(frame=3, drone=1, pvo=np.zeros(6, np.float32))),
-    encode(PosesMsg(frame=3, drone=1, ids=np.array([0]), t=np.ones((1, 3)), var=np.ones(1))),
+    encode(PvoMsg(frame=FAR, drone=1, pvo=np.zeros(6, np.float32))),
+    encode(PosesMsg(frame=FAR, drone=1, ids=np.array([0]), t=np.ones((1, 3)), var=np.ones(1))),
     encode(
         SensorsMsg(
-            frame=3,
+            frame=FAR,
             time_s=0.3,
             drone=0,
             pvo=np.zeros(6),
