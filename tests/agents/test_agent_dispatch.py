@@ -1,16 +1,19 @@
-"""The agent's frame cycle without Zenoh: when a realtime agent skips its PGO."""
+"""The agent's frame cycle without Zenoh: when a realtime agent skips its PGO, what of a
+batch it reads."""
 
 from __future__ import annotations
 
+import msgpack
 import numpy as np
 import pytest
 
 from agents.agent import REALTIME_POSES_WAIT, REALTIME_PVO_WAIT, Agent
+from agents.neighbours import AMEND_FRAMES
 from agents.pacing import STRIDE_START
 from swarm_runtime.net.metering import Meter
 from swarm_runtime.net.transport import Inbound
 from swarm_runtime.scenario import load_scenario
-from swarm_runtime.wire import PvoMsg, SensorsMsg, decode, encode, keys
+from swarm_runtime.wire import PosesMsg, PvoMsg, SensorsMsg, decode, encode, keys
 from swarm_runtime.wire.keys import Topic
 
 
@@ -193,3 +196,36 @@ def test_full_states_are_broadcast_every_10th_frame_staggered_by_drone() -> None
                 frames.append(agent.core.frame)
             puts.clear()
         assert frames == [drone, drone + 10, drone + 20]
+
+
+def _poses(frame: int, drone: int) -> Inbound:
+    msg = PosesMsg(frame=frame, drone=drone, ids=np.array([0]), t=np.ones((1, 3)), var=np.ones(1))
+    return Inbound(keys.swarm("r", drone, Topic.POSES), Topic.POSES, encode(msg))
+
+
+def test_a_batch_keeps_what_can_still_be_used_and_counts_the_rest_late_unread() -> None:
+    """A realtime agent behind takes a batch: of one neighbour's front ends, only the
+    newest; increments within the amendments' reach; older ones are counted late without
+    being decoded (a payload whose body is garbage, but whose frame is old, too)."""
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime"])
+    agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
+    for _ in range(20):
+        _one_frame(agent)
+    now = agent.core.frame  # 19
+    fields = msgpack.unpackb(_poses(now - 8, 2).payload, raw=False)
+    garbage = msgpack.packb([*fields[:3], "not", "a", "message"])
+    junk = Inbound(keys.swarm("r", 2, Topic.POSES), Topic.POSES, garbage)
+    batch = [
+        _poses(now - 2, 1),  # an older front end of drone 1: unread
+        _poses(now - 1, 1),  # its newest: used
+        _pvo(now - 3, 3),  # an increment the amendments reach: used
+        _pvo(now - 3 - AMEND_FRAMES, 3),  # beyond their reach: unread
+        junk,  # an old frame, never decoded: counted late, not rejected
+    ]
+    agent._take(batch)
+    # all five are late; the two used ones are counted by the door, the three others unread
+    assert agent.counters.late == 5 and agent.counters.rejected == 0
+    share = agent.core.neighbours.table[1].share
+    assert share is not None and share.frame == now - 1
+    assert now - 3 in agent.core.neighbours.table[3].real
+    assert now - 3 - AMEND_FRAMES not in agent.core.neighbours.table[3].real
