@@ -21,7 +21,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from swarm_runtime.datasets.flight import RangeLog, RealFlight, Trajectory
+from swarm_runtime.datasets.flight import (
+    MAX_TURN_RATE_DEG_S,
+    RangeLog,
+    RealFlight,
+    Trajectory,
+    orientation_glitches,
+)
 from swarm_runtime.datasets.tables import check_clock, read_csv, require_file
 from swarm_runtime.errors import DatasetError
 
@@ -44,12 +50,17 @@ def read_miluv(folder: Path) -> RealFlight:
     if not robots:
         raise DatasetError(f"{folder}: no robot folder ifo001, ifo002, ... in it")
     numbers = [_robot_number(folder / r) for r in robots]
-    mocap = tuple(_mocap(folder / r / "mocap.csv") for r in robots)
+    read = [_mocap(folder / r / "mocap.csv") for r in robots]
     ranges = RangeLog.concat(
         [_ranges(folder / r / "uwb_range.csv", k, numbers) for k, r in enumerate(robots)]
     )
     return RealFlight(
-        f"miluv-{folder.name}", f"MILUV {folder.name} ({folder})", tuple(robots), mocap, ranges
+        f"miluv-{folder.name}",
+        f"MILUV {folder.name} ({folder})",
+        tuple(robots),
+        tuple(m for m, _ in read),
+        ranges,
+        notes=tuple(f"{r}: {note}" for r, (_, note) in zip(robots, read, strict=True) if note),
     )
 
 
@@ -70,7 +81,10 @@ def _robot_number(folder: Path) -> int:
     return int(digits)
 
 
-def _mocap(path: Path) -> Trajectory:
+def _mocap(path: Path) -> tuple[Trajectory, str]:
+    """The motion capture in ``path``, less its orientation glitches (a rigid body fitted
+    the wrong way round for a moment: :func:`~.flight.orientation_glitches`), and a note
+    of what was dropped ("" if nothing)."""
     c = read_csv(path, MOCAP_COLUMNS)
     check_clock(path, c["timestamp"], MOCAP_MAX_GAP_S, "timestamp")
     q = np.stack([c[f"pose.orientation.{a}"] for a in "xyzw"], axis=1)
@@ -80,7 +94,26 @@ def _mocap(path: Path) -> Trajectory:
     p = np.stack([c[f"pose.position.{a}"] for a in "xyz"], axis=1)
     if not np.isfinite(p).all():
         raise DatasetError(f"{path}: pose.position holds a value that is not finite")
-    return Trajectory(c["timestamp"], p, q / norm[:, None])
+    track = Trajectory(c["timestamp"], p, q / norm[:, None])
+    glitch = orientation_glitches(track.times_s, track.quaternions)
+    if not glitch.any():
+        return track, ""
+    kept = track.without(glitch)
+    t = track.times_s
+    step = np.diff(kept.times_s)
+    if step.size and step.max() > MOCAP_MAX_GAP_S:
+        k = int(np.argmax(step))
+        raise DatasetError(
+            f"{path}: orientation glitches for {step[k]:.2f} s after {kept.times_s[k]:.3f} s "
+            f"(the orientation turns faster than {MAX_TURN_RATE_DEG_S:g} deg/s for more than "
+            f"{MOCAP_MAX_GAP_S:g} s)"
+        )
+    first = int(np.argmax(glitch))
+    return kept, (
+        f"{int(glitch.sum())} motion capture samples dropped as orientation glitches (turned "
+        f"faster than {MAX_TURN_RATE_DEG_S:g} deg/s from the last good sample; the first at "
+        f"{t[first]:.2f} s), interpolated across"
+    )
 
 
 def _ranges(path: Path, me: int, numbers: list[int]) -> RangeLog:

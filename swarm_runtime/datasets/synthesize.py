@@ -92,6 +92,7 @@ def synthesize(flight: RealFlight, settings: ImportSettings) -> Imported:
     frames = _frames(flight, settings, times, poses, odometry, pvo)
     synthesized = ["camera detections: bearings from the motion capture through the camera model"]
     kept = ["UWB ranges between the robots, at their own times", "ground truth: motion capture"]
+    kept += list(flight.notes)
     if odometry is None:
         synthesized.append(
             f"odometry: the motion capture with PVO noise {pvo.trans_noise_m:g} m, "

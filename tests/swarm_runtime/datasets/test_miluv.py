@@ -6,7 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
+from swarm_runtime.datasets.flight import orientation_glitches
 from swarm_runtime.datasets.miluv import read_miluv
 from swarm_runtime.errors import DatasetError
 from tests.swarm_runtime.datasets.files import truth, write_miluv
@@ -77,3 +79,44 @@ def test_not_a_folder_and_no_robots(tmp_path: Path) -> None:
     (tmp_path / "bare" / "timeshift.yaml").write_text("timeshift_s: 1\n")
     with pytest.raises(DatasetError, match="no robot folder"):
         read_miluv(tmp_path / "bare")
+
+
+def _flip(mocap: Path, t0: float, t1: float) -> int:
+    """Turn the orientations of ``mocap``'s rows in [t0, t1) by 170 deg of roll (a rigid
+    body fitted the wrong way round); returns how many rows."""
+    lines = mocap.read_text().splitlines()
+    flip, n = Rotation.from_euler("x", 170.0, degrees=True), 0
+    for k in range(1, len(lines)):
+        v = [float(x) for x in lines[k].split(",")]
+        if t0 <= v[0] < t1:
+            v[4:8] = (Rotation.from_quat(v[4:8]) * flip).as_quat()
+            lines[k], n = ",".join(f"{x:.6f}" for x in v), n + 1
+    mocap.write_text("\n".join(lines) + "\n")
+    return n
+
+
+def test_orientation_glitches_are_dropped_and_said(tmp_path: Path) -> None:
+    folder = write_miluv(tmp_path / "exp")
+    n = _flip(folder / "ifo002" / "mocap.csv", 4.0, 4.4)
+    f = read_miluv(folder)
+    assert f.mocap[1].times_s.size == f.mocap[0].times_s.size - n
+    assert len(f.notes) == 1 and f.notes[0].startswith(f"ifo002: {n} motion capture samples")
+    t = np.array([4.05, 4.2, 4.35])
+    _, q = truth(t)
+    got = Rotation.from_matrix(f.mocap[1].poses_at(t)[:, :3, :3])
+    assert np.rad2deg((got.inv() * Rotation.from_quat(q[:, 1])).magnitude()).max() < 1.0
+
+
+def test_a_glitch_longer_than_the_clock_allows_is_an_error(tmp_path: Path) -> None:
+    folder = write_miluv(tmp_path / "exp")
+    _flip(folder / "ifo003" / "mocap.csv", 4.0, 4.6)
+    with pytest.raises(DatasetError, match=r"ifo003/mocap\.csv: orientation glitches for 0\.6\d s"):
+        read_miluv(folder)
+
+
+def test_orientation_glitches_keep_real_turns() -> None:
+    t = np.arange(0.0, 2.0, 0.01)
+    q = Rotation.from_euler("z", 100.0 * t[:, None], degrees=True).as_quat()  # 100 deg/s: real
+    assert not orientation_glitches(t, q).any()
+    q[50:60] = (Rotation.from_quat(q[50:60]) * Rotation.from_euler("y", 90, degrees=True)).as_quat()
+    assert np.flatnonzero(orientation_glitches(t, q)).tolist() == list(range(50, 60))
