@@ -81,6 +81,8 @@ def _messages(bag: Path) -> Samples:
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_FOXY)
+    if not bag.is_dir():
+        raise DatasetError(f"{bag}: missing (give a ROS 2 bag folder)")
     if not (bag / "metadata.yaml").is_file():
         raise DatasetError(f"{bag}: not a ROS 2 bag folder (no metadata.yaml in it)")
     wanted = (MOCAP, CHAIR, ODOM, UWB)

@@ -60,3 +60,17 @@ def test_bad_input_exits_2_with_one_line_naming_the_file(
     assert len(err) == 1 and err[0].startswith("error: ")
     assert ("mocap.csv" if case == "gap" else "ifo003/uwb_range.csv") in err[0]
     assert main(["uwb-errors", "miluv", str(src)]) == 2
+
+
+@pytest.mark.parametrize("case", ["missing", "not-a-bag", "empty-db"])
+def test_a_bad_tiers_bag_exits_2_with_one_line_naming_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], case: str
+) -> None:
+    bag = tmp_path / "bag"
+    if case != "missing":
+        bag.mkdir()
+    if case == "empty-db":
+        (bag / "metadata.yaml").write_text("")
+    assert main(["import", "tiers", str(bag), "--out", str(tmp_path / "r.mcap")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {bag}: ")

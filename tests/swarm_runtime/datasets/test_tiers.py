@@ -44,6 +44,8 @@ def test_an_odometry_that_never_turns_gets_its_headings_from_its_motion() -> Non
 
 
 def test_not_a_bag(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match=r"nothing: missing \(give a ROS 2 bag folder\)"):
+        read_tiers(tmp_path / "nothing")
     with pytest.raises(DatasetError, match="not a ROS 2 bag folder"):
         read_tiers(tmp_path)
     (tmp_path / "metadata.yaml").write_text("not: a bag\n")
