@@ -63,10 +63,14 @@ def import_dataset(
     fmt: DatasetFormat, src: Path, out: Path, settings: ImportSettings
 ) -> ImportResult:
     """Read ``src`` in format ``fmt`` and write its frames to the recording ``out``."""
+    flight = read_flight(fmt, src)
+    return write_flight(flight, synthesize(flight, settings), out)
+
+
+def write_flight(flight: RealFlight, imported: Imported, out: Path) -> ImportResult:
+    """Write the frames of ``imported`` (of ``flight``) to the recording ``out``."""
     from swarm_runtime.run.recording import McapRecorder
 
-    flight = read_flight(fmt, src)
-    imported = synthesize(flight, settings)
     out.parent.mkdir(parents=True, exist_ok=True)
     rec = McapRecorder(
         out, imported.scenario, IMPORT_RUN_ID, "import", dataset_metadata(flight, imported)
@@ -90,4 +94,5 @@ __all__ = [
     "dataset_metadata",
     "import_dataset",
     "read_flight",
+    "write_flight",
 ]
