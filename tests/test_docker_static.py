@@ -68,7 +68,9 @@ TEST_EXTRAS = frozenset({"dev", "evo"})
 # viewer, the Foxglove channels of --record and the ROS 2 bridge (docs/view.md); only the
 # package's swarm_runtime/view/ imports them (a test below checks that), lazily.
 HOST_EXTRAS = frozenset({"view"})
-HOST_PACKAGE = "swarm_runtime/view/"
+# the host tools: the view and the dataset importers (swarm import, swarm uwb-errors) run on
+# a workstation beside the swarm, never in the image
+HOST_PACKAGES = ("swarm_runtime/view/", "swarm_runtime/datasets/")
 
 
 # --------------------------------------------------------------------------- compose
@@ -767,7 +769,7 @@ def test_image_installs_every_imported_distribution() -> None:
     to_dist = importlib.metadata.packages_distributions()
     missing = []
     for module, files in sorted(_third_party_imports().items()):
-        if all(f.startswith(HOST_PACKAGE) for f in files):
+        if all(f.startswith(HOST_PACKAGES) for f in files):
             continue  # the host tools' own (HOST_EXTRAS): not in the image
         dists = to_dist.get(module)
         if not dists:
@@ -782,8 +784,8 @@ def test_image_installs_every_imported_distribution() -> None:
 
 
 def test_only_the_host_tools_import_the_host_extras() -> None:
-    """What HOST_EXTRAS bring is imported by swarm_runtime/view/ alone, so the image's
-    processes (router, world, agents, recorder, monitor) never need it."""
+    """What HOST_EXTRAS bring is imported by the host tools alone (HOST_PACKAGES), so the
+    image's processes (router, world, agents, recorder, monitor) never need it."""
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"][
         "optional-dependencies"
     ]
@@ -791,7 +793,7 @@ def test_only_the_host_tools_import_the_host_extras() -> None:
     to_dist = importlib.metadata.packages_distributions()
     for module, files in _third_party_imports(guarded=True).items():
         if any(_norm(d) in host for d in to_dist.get(module, [])):
-            outside = sorted(f for f in files if not f.startswith(HOST_PACKAGE))
+            outside = sorted(f for f in files if not f.startswith(HOST_PACKAGES))
             assert not outside, f"{module} (a host extra) imported by {outside}"
 
 

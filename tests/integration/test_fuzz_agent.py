@@ -20,6 +20,7 @@ from swarm_runtime.errors import MessageError
 from swarm_runtime.net.transport import SessionConfig, free_tcp_port, open_session
 from swarm_runtime.run.supervisor import Child, stop_children
 from swarm_runtime.wire import PosesMsg, PvoMsg, SensorsMsg, TelemetryMsg, decode, encode, keys
+from swarm_runtime.wire.codec import peek_frame
 from swarm_runtime.wire.keys import Topic
 
 pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
@@ -150,8 +151,11 @@ def _rejected_locally(payload: bytes) -> bool:
 @given(data=st.data())
 def test_fuzz_every_subscribed_key(swarm: Swarm, data: st.DataObject) -> None:
     payload = data.draw(st.binary(max_size=400)) if data.draw(st.booleans()) else _mutate(data)
-    if not _rejected_locally(payload):
-        payload = b"\xc1" + payload  # 0xc1 is never valid msgpack: a sure rejection
+    frame = peek_frame(payload)
+    if not _rejected_locally(payload) or (frame is not None and frame < FAR // 2):
+        # 0xc1 is never valid msgpack: a sure rejection. A mutation that left a frame the
+        # agent has passed would be counted late unread (tests/agents/test_agent_dispatch.py)
+        payload = b"\xc1" + payload
     key = data.draw(st.sampled_from(TARGET_KEYS))
     swarm.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
     swarm.sent += 1
