@@ -188,12 +188,17 @@ class AgentCore(Door):
     def _amend(self) -> None:
         """Apply the neighbours' late increments to the propagated state (out-of-sequence
         odometry, :class:`agents.neighbours.Amendment`)."""
+        weights = []
         for a in self._amendments:
             v = self.estimator.slot(a.drone)
             gains = [self._gains[k][v] for k in range(a.frame, self.frame) if k in self._gains]
-            weight = float(np.prod(gains)) if v is not None else 1.0
-            self.estimator.amend(a.drone, a.correction, weight)
+            weights.append(float(np.prod(gains)) if v is not None else 1.0)
             self.ages.used_pvo(a.drone, self.ages.of(self.frame, a.frame))
+        if self._amendments:
+            corrections = np.stack([a.correction for a in self._amendments])
+            self.estimator.amend(
+                [a.drone for a in self._amendments], corrections, np.array(weights)
+            )
         self._amendments = []
 
     def _frame_input(self, msg: SensorsMsg) -> FrameInput:

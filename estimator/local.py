@@ -21,6 +21,7 @@ inter-robot observations: the result is the odometry propagation alone. With
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -241,25 +242,31 @@ class LocalEstimator:
         self.gain = np.ones(self.others.size)
         return self._keep(fe.T_prior.copy(), fe.cov.copy(), fe.cov_joint, fe.match)
 
-    def amend(self, drone: int, correction: np.ndarray, weight: float = 1.0) -> None:
-        """Right-multiply neighbour ``drone``'s pose by ``weight`` of ``correction`` (4, 4;
-        its rotation vector and translation scaled), a change of the neighbour's own
-        motion since the state's frame was propagated (a late odometry increment replacing
-        the one held for it: :class:`agents.neighbours.Amendment`).
+    def amend(self, drones: Sequence[int], corrections: np.ndarray, weights: np.ndarray) -> None:
+        """Right-multiply each neighbour ``drones[k]``'s pose by ``weights[k]`` of
+        ``corrections[k]`` ((K, 4, 4); its rotation vector and translation scaled), in
+        that order: a change of the neighbour's own motion since the state's frame was
+        propagated (a late odometry increment replacing the one held for it:
+        :class:`agents.neighbours.Amendment`). One batch for all of a frame's amendments
+        (a rotation's log and exp cost about 0.1 ms each, one at a time).
 
-        ``weight``: the part of the error the updates since have not removed; for a
+        ``weights`` (K,): the part of the error the updates since have not removed; for a
         Kalman update, the error after it is (I - K H) times the error before, and for
         an isotropic variance that factor is the ratio of the variances after and before
         (:attr:`gain`), so the weight of a correction k frames old is the product of the
         k + 1 ratios since. The covariance is kept: the held increment's extra noise stays
         as a margin."""
-        v = self._variable(drone)
-        if v is None:
-            return
-        C = np.asarray(correction, dtype=float)
-        if weight != 1.0:
-            C = pose_from_rotvec(weight * rotvec_of(C), weight * C[:3, 3])
-        self.T[v] = self.T[v] @ C
+        C = np.asarray(corrections, dtype=float).reshape(-1, 4, 4)
+        w = np.asarray(weights, dtype=float).reshape(-1)
+        scaled = w != 1.0
+        if scaled.any():
+            C = C.copy()
+            ws = w[scaled, None]
+            C[scaled] = pose_from_rotvec(ws * rotvec_of(C[scaled]), ws * C[scaled, :3, 3])
+        for drone, Ck in zip(drones, C, strict=True):
+            v = self._variable(int(drone))
+            if v is not None:
+                self.T[v] = self.T[v] @ Ck
 
     def finite(self) -> bool:
         """Whether the state (poses and covariances) holds only finite numbers."""
