@@ -152,7 +152,8 @@ class Agent:
         to catch up. Messages too old to be used are counted late, not used
         (:meth:`_useful`)."""
         sensors = [it for it in items if it.topic == Topic.SENSORS]
-        target = max([self.core.frame, *(peek_frame(it.payload) or -1 for it in sensors)])
+        peeked = (peek_frame(it.payload) for it in sensors)
+        target = max([self.core.frame, *(f for f in peeked if f is not None)])
         for it in self._useful([it for it in items if it.topic != Topic.SENSORS], target):
             self._dispatch(it)
         for k, it in enumerate(sensors):

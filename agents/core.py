@@ -140,12 +140,7 @@ class AgentCore(Door):
 
     def share(self) -> PosesMsg:
         """Propagate and match with whatever neighbours' PVO arrived; the message to share."""
-        msg = self.sensors
-        if msg is None or self.phase is not Phase.PVO:
-            raise RuntimeError(f"share() in phase {self.phase}: start a frame first")
-        self.phase = Phase.POSES
-        self._amend()
-        inp = self.coldstart.frame_input(msg.frame, self._frame_input(msg))
+        msg, inp = self._leave_pvo("share")
         try:
             fe = self.estimator.predict(inp)
         except ESTIMATOR_ERRORS as err:  # the matcher failed: the frame goes on unmatched
@@ -171,14 +166,19 @@ class AgentCore(Door):
         newer frame's sensors are here) sheds the frame's detections. The neighbours'
         motion (the increments that came) still propagates them and :meth:`finish` still
         fuses the frame's UWB ranges; nothing is published for the frame but its PVO."""
-        msg = self.sensors
-        if msg is None or self.phase is not Phase.PVO:
-            raise RuntimeError(f"skip_share() in phase {self.phase}: start a frame first")
-        self.phase = Phase.POSES
-        self._amend()
-        inp = self.coldstart.frame_input(msg.frame, self._frame_input(msg))
+        _, inp = self._leave_pvo("skip_share")
         self._front = self.estimator.predict(replace(inp, bearings=np.zeros((0, 3))))
         self.counters.coasted += 1
+
+    def _leave_pvo(self, caller: str) -> tuple[SensorsMsg, FrameInput]:
+        """Enter the poses phase from the PVO phase: the late increments amended, the
+        frame's input (through the cold start's filter)."""
+        msg = self.sensors
+        if msg is None or self.phase is not Phase.PVO:
+            raise RuntimeError(f"{caller}() in phase {self.phase}: start a frame first")
+        self.phase = Phase.POSES
+        self._amend()
+        return msg, self.coldstart.frame_input(msg.frame, self._frame_input(msg))
 
     def _failed(self, what: str, err: Exception) -> None:
         self.counters.failures += 1
