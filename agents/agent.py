@@ -82,6 +82,7 @@ class Agent:
         self.initialized = not rejoin
         self._held: list[Inbound] = []  # what came while rejoining, for after the start
         self._send_state = False
+        self._cpu_sent: float | None = None  # process CPU at the last telemetry [s]
 
     @property
     def counters(self) -> AgentCounters:
@@ -325,7 +326,13 @@ class Agent:
             self.pacer.after_frame(late, out.ran_pgo and in_time)
         self._cut_short = False
         latency_ms = (time.perf_counter() - self._t_start) * 1e3
-        self._send(Topic.TELEMETRY, self.core.telemetry(out, latency_ms))
+        # the process's CPU since the last telemetry (its Zenoh threads and receiving
+        # too); the first frame's is not measured (0): before it came the solver's import
+        # and the rehearsal (docs/performance.md: about 0.5 s)
+        cpu, last = time.process_time(), self._cpu_sent
+        cpu_ms = 0.0 if last is None else (cpu - last) * 1e3
+        self._cpu_sent = cpu
+        self._send(Topic.TELEMETRY, self.core.telemetry(out, latency_ms, cpu_ms))
         if self.core.state_due() or self._send_state:
             self._publish_state()
 

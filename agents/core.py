@@ -284,9 +284,10 @@ class AgentCore(Door):
         assert fe is not None
         return self.estimator.fall_back(fe), False
 
-    def telemetry(self, out: FrameOutput, latency_ms: float) -> TelemetryMsg:
-        """What this agent reports about the frame it finished: ``out`` and the counters;
-        the frame's message counts are taken from the meter."""
+    def telemetry(self, out: FrameOutput, latency_ms: float, cpu_ms: float = 0.0) -> TelemetryMsg:
+        """What this agent reports about the frame it finished: ``out``, the counters and
+        the CPU time its driver measured for the frame (``cpu_ms``; 0: not measured); the
+        frame's message counts are taken from the meter."""
         c, est = self.counters, out.estimate
         c.missing = self.neighbours.stale_count(
             self.frame, self.scenario.estimator.stale_after_frames
@@ -299,7 +300,9 @@ class AgentCore(Door):
             assignment=est.assignment,
             latency_ms=latency_ms,
             comm=self.meter.take(),
-            **{name: getattr(c, name) for name in TELEMETRY_COUNTERS},
+            # cpu_ms has a frames.csv column too, but it is the driver's measurement
+            **{name: getattr(c, name) for name in TELEMETRY_COUNTERS if name != "cpu_ms"},
+            cpu_ms=cpu_ms,
             pvo_age_ms=self.ages.pvo.copy(),
             share_age_ms=self.ages.share.copy(),
         )

@@ -59,7 +59,9 @@ def through_wire(encoding: WireEncoding) -> Callable[[str, Message], tuple[bytes
 class AgentFrame:
     """One agent's frame: its output, its telemetry, the state it sent (if due), and the
     seconds it spent in each step (``start``, ``share``, ``finish``) and in posting its
-    messages (``post``)."""
+    messages (``post``). Its telemetry's ``cpu_ms``: the thread's CPU time in its steps,
+    posts and receipts since its previous telemetry (the states it got after a frame
+    count towards the next, as over the network)."""
 
     output: FrameOutput
     telemetry: TelemetryMsg
@@ -76,6 +78,7 @@ class LockstepSwarm:
         self.run_id = run_id
         self.post = post
         self._index = {core.drone: k for k, core in enumerate(self.cores)}
+        self._cpu = [0.0] * len(self.cores)  # [s] each core's CPU since its last telemetry
 
     def frame(self, sensors: Sequence[SensorsMsg]) -> list[AgentFrame]:
         """Run one frame; ``sensors``: each agent's, in the order of the cores."""
@@ -84,16 +87,18 @@ class LockstepSwarm:
         self._deliver(self._step("start", lambda c: c.start(got[self._index[c.drone]]), secs))
         self._deliver(self._step("share", lambda c: c.share(), secs))
         outs: list[FrameOutput] = []
-        for core, s in zip(self.cores, secs, strict=True):
-            t0 = time.perf_counter()
+        for k, (core, s) in enumerate(zip(self.cores, secs, strict=True)):
+            c0, t0 = time.thread_time(), time.perf_counter()
             outs.append(core.finish())
             s["finish"] = time.perf_counter() - t0
+            self._cpu[k] += time.thread_time() - c0
         frames = []
         states = []
-        for core, out, s in zip(self.cores, outs, secs, strict=True):
+        for k, (core, out, s) in enumerate(zip(self.cores, outs, secs, strict=True)):
             latency_ms = (s["start"] + s["share"] + s["finish"]) * 1e3
             state = core.state() if core.state_due() else None
-            frames.append(AgentFrame(out, core.telemetry(out, latency_ms), state, s))
+            cpu_ms, self._cpu[k] = self._cpu[k] * 1e3, 0.0
+            frames.append(AgentFrame(out, core.telemetry(out, latency_ms, cpu_ms), state, s))
             if state is not None:
                 key = self._key(core, Topic.STATE)
                 states.append((core.drone, key, self._post(core.drone, key, state, secs)))
@@ -106,7 +111,9 @@ class LockstepSwarm:
         nbytes, got = self._post(core.drone, key, msg, secs)
         if isinstance(got, MessageError):  # the simulator's own sensors: nothing to fall back to
             raise got
+        c0 = time.thread_time()
         core.receive(key, got, nbytes)
+        self._cpu[self._index[core.drone]] += time.thread_time() - c0
         assert isinstance(got, SensorsMsg)
         return got
 
@@ -118,12 +125,13 @@ class LockstepSwarm:
     ) -> tuple[int, Message | MessageError]:
         """``post`` the message (timed); a message the post's wire refuses is the error,
         which every receiver counts as a rejected payload."""
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         try:
             out: tuple[int, Message | MessageError] = self.post(key, msg)
         except MessageError as err:
             out = (0, err)
         secs[self._index[drone]]["post"] += time.perf_counter() - t0
+        self._cpu[self._index[drone]] += time.thread_time() - c0
         return out
 
     def _step(
@@ -134,17 +142,20 @@ class LockstepSwarm:
     ) -> list[_Posted]:
         """Every agent's ``step`` (timed), each message posted."""
         out = []
-        for core, s in zip(self.cores, secs, strict=True):
-            t0 = time.perf_counter()
+        for k, (core, s) in enumerate(zip(self.cores, secs, strict=True)):
+            c0, t0 = time.thread_time(), time.perf_counter()
             msg = step(core)
             s[name] = time.perf_counter() - t0
+            self._cpu[k] += time.thread_time() - c0
             key = self._key(core, Topic.PVO if isinstance(msg, PvoMsg) else Topic.POSES)
             out.append((core.drone, key, self._post(core.drone, key, msg, secs)))
         return out
 
     def _deliver(self, batch: list[_Posted]) -> None:
-        """Hand every agent its neighbours' messages (the core's door applies the loss)."""
+        """Hand every agent its neighbours' messages (the core's door applies the loss;
+        its CPU time counts as the receiver's)."""
         for core in self.cores:
+            c0 = time.thread_time()
             for src, key, (nbytes, msg) in batch:
                 if src == core.drone:
                     continue
@@ -152,6 +163,7 @@ class LockstepSwarm:
                     core.reject(key, str(msg), isinstance(msg, BoundsError))
                 else:
                     core.receive(key, msg, nbytes)
+            self._cpu[self._index[core.drone]] += time.thread_time() - c0
 
 
 _Posted = tuple[int, str, tuple[int, "Message | MessageError"]]  # (sender, key, post's result)

@@ -77,6 +77,15 @@ class Latency(_Doc):
     max: float | None
 
 
+class CpuTime(_Doc):
+    """CPU time of an agent-frame [ms], over the agent-frames that measured it: the
+    agent process's (networked) or its core's thread's (offline) since its previous
+    telemetry."""
+
+    p50: float
+    p99: float
+
+
 class Reliability(_Doc):
     """Per agent: restarts, swarm messages sent and delivered, and each telemetry counter
     under its metrics key (cumulative: the last value; levels: frames above 0), frames,
@@ -115,6 +124,7 @@ class RunMetrics(_Doc):
     match: MatchMetrics | None
     comm: CommMetrics
     latency_ms: Latency
+    cpu_ms_per_agent_frame: CpuTime | None = None  # null: not measured (older runs)
     stale_mean: float | None  # mean stale neighbours per agent-frame
     rejected_total: int | None
     reliability: Reliability
@@ -199,7 +209,12 @@ def _frame_metrics(frames: Table | None) -> dict[str, Any]:
     if latency.size:
         p50, p99 = np.percentile(latency, [50.0, 99.0])
         lat = {"p50": float(p50), "p99": float(p99), "max": float(latency.max())}
-    out: dict[str, Any] = {"latency_ms": lat, "stale_mean": None, "rejected_total": None}
+    out: dict[str, Any] = {
+        "latency_ms": lat,
+        "cpu_ms_per_agent_frame": _cpu_metrics(frames),
+        "stale_mean": None,
+        "rejected_total": None,
+    }
     if frames is None or frames["frame"].size == 0:
         return out
     agents = frames["agent"].astype(np.int64)
@@ -209,6 +224,17 @@ def _frame_metrics(frames: Table | None) -> dict[str, Any]:
         rejected = frames["rejected"]
         out["rejected_total"] = sum(int(rejected[agents == a].max()) for a in np.unique(agents))
     return out
+
+
+def _cpu_metrics(frames: Table | None) -> dict[str, float] | None:
+    """p50 and p99 of frames.csv ``cpu_ms`` over the agent-frames that measured it (0: not
+    measured); None without any (no column: older recorders)."""
+    cpu = np.zeros(0) if frames is None else frames.get("cpu_ms", np.zeros(0))
+    cpu = cpu[np.isfinite(cpu) & (cpu > 0.0)]
+    if not cpu.size:
+        return None
+    p50, p99 = np.percentile(cpu, [50.0, 99.0])
+    return {"p50": float(p50), "p99": float(p99)}
 
 
 def _reliability(

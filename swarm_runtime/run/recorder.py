@@ -56,6 +56,12 @@ def write_json_atomic(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+def _cell(value: Any) -> Any:
+    """A frames.csv cell of a telemetry column: a counter as it is, a measurement (the
+    frame's ``cpu_ms``) to 1 us."""
+    return f"{value:.3f}" if isinstance(value, float) else value
+
+
 def true_relative(poses_w: np.ndarray) -> np.ndarray:
     """(N, 6) [rotvec, p; W] -> (N, N, 3) t_i_j [m; i's body frame]."""
     R = so3_exp(poses_w[:, :3])
@@ -199,7 +205,7 @@ class Recorder:
                 tel.frame,
                 i,
                 f"{tel.latency_ms:.3f}",
-                *(getattr(tel, name) for name, _ in COUNTERS),
+                *(_cell(getattr(tel, name)) for name, _ in COUNTERS),
             ]
         )
         second = int(tel.frame // self.scenario.rate_hz)

@@ -177,7 +177,9 @@ class TelemetryMsg:
 
     The counters (declared with a frames.csv ``column``) are the agent's
     :class:`agents.core.AgentCounters`; the recorder writes each to frames.csv and the
-    report to metrics.json ``reliability``, from these declarations.
+    report to metrics.json ``reliability``, from these declarations. ``cpu_ms`` has a
+    column but no ``metric``: a measurement of the frame, not a counter (the report takes
+    its percentiles, ``cpu_ms_per_agent_frame``).
     """
 
     frame: int = declare("frame index k", FRAME)
@@ -284,6 +286,12 @@ class TelemetryMsg:
         "neighbours not localized yet (the cold start of estimator.init coarse or unknown)",
         COUNT, column="initializing", metric="initializing_frames", level=True, default=0,
         optional=True,
+    )  # fmt: skip
+    cpu_ms: float = declare(
+        "process CPU time the agent spent on the frame, since its previous telemetry "
+        "(0 = not measured: an agent's first frame over the network, older writers)",
+        Real(), "ms", bound=(0.0, MAX_LATENCY_MS), column="cpu_ms", optional=True,
+        default=0.0,
     )  # fmt: skip
 
 

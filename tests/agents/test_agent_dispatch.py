@@ -229,3 +229,20 @@ def test_a_batch_keeps_what_can_still_be_used_and_counts_the_rest_late_unread() 
     assert share is not None and share.frame == now - 1
     assert now - 3 in agent.core.neighbours.table[3].real
     assert now - 3 - AMEND_FRAMES not in agent.core.neighbours.table[3].real
+
+
+def test_telemetry_carries_the_process_cpu_since_the_previous_telemetry(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A networked agent's cpu_ms: the process's CPU time between two telemetries (read
+    once per frame); its first frame's is not measured (0: the solver's import and the
+    rehearsal came before it)."""
+    readings = iter([10.0, 10.004, 10.0105, 10.0125])  # [s]
+    monkeypatch.setattr("agents.agent.time.process_time", lambda: next(readings))
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=lockstep"])
+    agent = Agent(sc, 2, _BusWithQueue(0), "r")  # type: ignore[arg-type]
+    for _ in range(4):
+        _one_frame(agent)
+    puts = agent.bus.puts  # type: ignore[attr-defined]
+    tel = [decode(p) for _, p, topic in puts if topic == Topic.TELEMETRY]
+    assert [t.cpu_ms for t in tel] == pytest.approx([0.0, 4.0, 6.5, 2.0])  # type: ignore[union-attr]

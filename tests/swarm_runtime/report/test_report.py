@@ -305,3 +305,32 @@ def test_reliability_reads_the_columns_the_recorder_wrote(
     assert ("pgo_skipped" in per_agent["1"]) == with_skipped
     if with_skipped:
         assert per_agent["1"]["pgo_skipped"] == 2
+
+
+def test_cpu_per_agent_frame_percentiles_over_the_measured_frames(tmp_path: Path) -> None:
+    """frames.csv ``cpu_ms``: p50 and p99 over the agent-frames that measured it (0, an
+    agent's first frame over the network, is left out)."""
+    cpu = {0: [0.0, 2.0, 4.0], 1: [0.0, 6.0, 100.0]}
+    rows = [[*r, cpu[r[1]][r[0]]] for r in hand_frame_rows()]
+    run_dir = write_run(tmp_path / "r")
+    _write_csv(run_dir / "frames.csv", [*FRAMES_HEADER, "cpu_ms"], rows)
+    m = build_report(run_dir).document
+    measured = [2.0, 4.0, 6.0, 100.0]
+    assert m["cpu_ms_per_agent_frame"] == {
+        "p50": pytest.approx(5.0),
+        "p99": pytest.approx(float(np.percentile(measured, 99))),
+    }
+    assert m["latency_ms"]["p50"] == pytest.approx(3.5)  # the other frame metrics as before
+
+
+@pytest.mark.parametrize("cpu", [None, 0.0], ids=["no-column", "all-zero"])
+def test_cpu_per_agent_frame_is_null_for_runs_that_did_not_measure_it(
+    tmp_path: Path, cpu: float | None
+) -> None:
+    """An older recorder wrote no ``cpu_ms``; older agents' telemetry decodes as 0."""
+    run_dir = write_run(tmp_path / "r")
+    if cpu is not None:
+        rows = [[*r, cpu] for r in hand_frame_rows()]
+        _write_csv(run_dir / "frames.csv", [*FRAMES_HEADER, "cpu_ms"], rows)
+    m = write_report(run_dir).document
+    assert "cpu_ms_per_agent_frame" in m and m["cpu_ms_per_agent_frame"] is None

@@ -37,7 +37,7 @@ from swarm_runtime.wire import (
     kind_code,
 )
 from swarm_runtime.wire import quantization as qz
-from swarm_runtime.wire.fields import BoundsError
+from swarm_runtime.wire.fields import BoundsError, fields_of
 
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 ROUND_TRIP = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -812,8 +812,41 @@ def test_telemetry_of_older_agents_without_pgo_skipped_decodes() -> None:
     fields = msgpack.unpackb(encode(tel), raw=False)
     old = decode(msgpack.packb(fields[:14]))
     assert isinstance(old, TelemetryMsg) and old.deadline_misses == 4 and old.pgo_skipped == 0
-    with pytest.raises(MessageError, match=r"expected 27 \(14 from older writers\)"):
+    most = 2 + sum(spec.codec.slots for _, spec in fields_of(TelemetryMsg))  # [version, kind]
+    with pytest.raises(MessageError, match=rf"expected {most} \(14 from older writers\)"):
         decode(msgpack.packb(fields[:13]))
+
+
+def _slot_of(cls: type, name: str) -> int:
+    """The payload index of field ``name`` of a one-layout message ([version, kind] first)."""
+    i = 2
+    for n, spec in fields_of(cls):
+        if n == name:
+            return i
+        i += spec.codec.slots
+    raise KeyError(name)
+
+
+def test_telemetry_cpu_ms_round_trips_and_older_payloads_without_it_decode() -> None:
+    """cpu_ms, the frame's CPU time [ms], travels; a payload of a writer before it (it
+    ends at ``initializing``) decodes with 0.0, not measured; negative or non-finite
+    values are refused."""
+    tel = TelemetryMsg(
+        frame=3, drone=1, t_est=np.zeros((2, 3)), var=np.zeros(2),
+        assignment=np.array([-1, 0]), latency_ms=1.0, initializing=1, cpu_ms=12.375,
+    )  # fmt: skip
+    got = decode(encode(tel))
+    assert isinstance(got, TelemetryMsg) and got.cpu_ms == 12.375 and got.initializing == 1
+    fields = msgpack.unpackb(encode(tel), raw=False)
+    k = _slot_of(TelemetryMsg, "cpu_ms")
+    assert fields[k] == 12.375
+    old = decode(msgpack.packb(fields[:k]))
+    assert isinstance(old, TelemetryMsg) and old.cpu_ms == 0.0 and old.initializing == 1
+    with pytest.raises(BoundsError, match="cpu_ms"):
+        decode(_with(tel, k, -0.5))
+    for bad in (math.nan, math.inf, "1.0"):
+        with pytest.raises(MessageError, match="cpu_ms"):
+            decode(_with(tel, k, bad))
 
 
 def test_rotations_at_the_edge_of_their_bounds_round_trip_in_every_encoding() -> None:
