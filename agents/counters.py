@@ -41,6 +41,7 @@ class AgentCounters:
     reordered: int = 0  # messages delivered after a later one of the same sender and topic
     throttled: int = 0  # messages the sender's emulated rate cap dropped (faults.rate_cap)
     coasted: int = 0  # realtime frames finished without their detections: the agent behind
+    out_of_range: int = 0  # neighbour messages from drones out of radio range, at the door
 
 
 class Ages:

@@ -7,7 +7,9 @@ against the run and the agent's frame, the emulated network
 injected loss, the sender's quarantine, metering; then the neighbour table (a late
 increment becomes an amendment for the next propagation), the neighbour's latest front
 end, or its full state. Messages of frames the agent has not started wait in a bounded
-early buffer.
+early buffer. With a radio range (``network.radio_range_m``) a neighbour's message is
+taken only from a drone the latest sensors say is heard (``SensorsMsg.heard_ids``); the
+others count as ``out_of_range``.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from __future__ import annotations
 import logging
 import time
 from enum import StrEnum
+
+import numpy as np
 
 from agents.counters import AgentCounters
 from agents.neighbours import Amendment, NeighbourTable
@@ -75,6 +79,7 @@ class Door:
         self._held: DelayLine[tuple[str, AgentMessage, int]] = DelayLine()
         self._newest: dict[tuple[int, Topic], int] = {}  # (sender, topic) -> newest frame
         self._amendments: list[Amendment] = []
+        self._heard: np.ndarray | None = None  # (N,) bool of the latest sensors; None: all
 
     @property
     def frame(self) -> int:
@@ -103,7 +108,10 @@ class Door:
         elif isinstance(msg, SensorsMsg):
             self.meter.rx(Topic.SENSORS, key, nbytes)
             if src == self.drone:
-                return Event.SENSORS if msg.frame > self.frame else None
+                if msg.frame <= self.frame:
+                    return None
+                self._heard = heard_mask(msg, self.scenario.n_drones)
+                return Event.SENSORS
             self.reject(key, f"sensors of drone {msg.drone} on {key}")
         elif src != self.drone:
             self._from_neighbour(key, msg, nbytes, arrived_s)
@@ -121,6 +129,11 @@ class Door:
         else:
             self.counters.rejected += 1
         log.debug("rejected a payload on %s: %s", key, why)
+
+    def hears(self, drone: int) -> bool:
+        """Whether ``drone`` is within radio range by the latest sensors received (always,
+        without a radio range or before the first sensors)."""
+        return self._heard is None or bool(self._heard[drone])
 
     def _strike(self, drone: int) -> None:
         """A strike against neighbour ``drone``; quarantined, it is forgotten: held still."""
@@ -187,11 +200,14 @@ class Door:
             if msg.frame > self.frame:
                 self._keep_early(key, msg, nbytes)  # a frame this agent has not started
                 return
-            if msg.frame < self.frame:
-                self.counters.late += 1
-            # arrived, even if the injected loss drops it or its sender is quarantined:
-            # nobody waits for a message that is not taken
+            # arrived, even if it is out of radio range, the injected loss drops it or its
+            # sender is quarantined: nobody waits for a message that is not taken
             self._mark(topic, msg)
+        if not self.hears(msg.drone):  # the radio did not carry it: not late, not metered
+            self.counters.out_of_range += 1
+            return
+        if not isinstance(msg, StateMsg) and msg.frame < self.frame:
+            self.counters.late += 1
         newest = self._newest.get((msg.drone, topic), -1)
         if msg.frame < newest:
             self.counters.reordered += 1
@@ -220,6 +236,17 @@ class Door:
         while len(self._future) > limit:
             self._future.pop(0)
             self.counters.overflow += 1
+
+
+def heard_mask(msg: SensorsMsg, n: int) -> np.ndarray | None:
+    """(n,) bool: the drones ``msg``'s observer hears (its ``heard_ids``); None: every
+    drone, no radio range (an empty ``heard_ids``, as older recordings have it)."""
+    if msg.heard_ids.size == 0:
+        return None
+    heard = np.zeros(n, dtype=bool)
+    ids = np.asarray(msg.heard_ids, dtype=np.int64)
+    heard[ids[ids < n]] = True
+    return heard
 
 
 _AGENT_TOPIC = {PvoMsg: Topic.PVO, PosesMsg: Topic.POSES, StateMsg: Topic.STATE}

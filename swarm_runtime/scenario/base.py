@@ -6,10 +6,14 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from swarm_runtime.wire.fields import MAX_SWARM_DRONES
+
+MAX_FORMATION_DRONES = MAX_SWARM_DRONES  # the wire's drone ids bound the swarm (wire/fields.py)
+
 Probability = Annotated[float, Field(ge=0.0, le=1.0)]
 PositiveFloat = Annotated[float, Field(gt=0.0)]
 NonNegFloat = Annotated[float, Field(ge=0.0)]
-DroneId = Annotated[int, Field(ge=0, le=63)]
+DroneId = Annotated[int, Field(ge=0, le=MAX_SWARM_DRONES - 1)]
 
 
 class Model(BaseModel):

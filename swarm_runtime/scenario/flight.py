@@ -5,9 +5,17 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
-from swarm_runtime.scenario.base import Model, NonNegFloat, PositiveFloat, Probability
+from swarm_runtime.scenario.base import (
+    MAX_FORMATION_DRONES,
+    Model,
+    NonNegFloat,
+    PositiveFloat,
+    Probability,
+)
+
+MAX_TREES = 50_000  # random trees of one forest (swarm-128: 12 thousand)
 
 
 class Cylinder(Model):
@@ -22,7 +30,7 @@ class Cylinder(Model):
 class ForestConfig(Model):
     """Random trees (vertical cylinders) drawn uniformly in the area from the seed."""
 
-    count: Annotated[int, Field(ge=0, le=5000)] = 0
+    count: Annotated[int, Field(ge=0, le=MAX_TREES)] = 0
     radius_m: tuple[PositiveFloat, PositiveFloat] = (0.15, 0.4)
     clearance_m: NonNegFloat = Field(
         default=1.0, description="no tree centre closer than this to any drone's path [m]"
@@ -45,16 +53,38 @@ class WorldConfig(Model):
 
 
 class FormationConfig(Model):
-    """A circular formation of ``drones`` drones whose centre follows the trajectory.
+    """The formation of ``drones`` drones whose centre follows the trajectory.
 
-    Drone k sits at angle 2*pi*k/N + spin*t on a horizontal circle of ``radius_m``, at
-    altitude ``altitude_m`` + ``altitude_spread_m`` * sin(2*pi*k/N + phase). Each drone's
-    yaw is the path heading plus a wobble of ``yaw_wobble_deg`` amplitude at
-    ``yaw_wobble_hz`` with a per-drone phase, so which neighbours are visible changes.
+    ``layout: ring``: drone k sits at angle 2*pi*k/N + spin*t on a horizontal circle of
+    ``radius_m``. ``layout: lattice``: the drones fill a near-square horizontal grid
+    (``lattice_shape``: rows = floor(sqrt(N)) along y, cols = ceil(N / rows) along x, the
+    last row short and centred), ``spacing_m`` apart, centred on the formation centre and turned
+    rigidly by spin*t about it; with ``breathe_m`` the spacing is ``spacing_m +
+    breathe_m * sin(2*pi*t / breathe_period_s)``. Both layouts: altitude ``altitude_m`` +
+    ``altitude_spread_m`` * sin(2*pi*k/N + phase); each drone's yaw is its base yaw
+    (``facing``) plus a wobble of ``yaw_wobble_deg`` amplitude at ``yaw_wobble_hz`` with a
+    per-drone phase, so which neighbours are visible changes.
     """
 
-    drones: Annotated[int, Field(ge=1, le=64)] = 5
-    radius_m: PositiveFloat = 4.0
+    drones: Annotated[int, Field(ge=1, le=MAX_FORMATION_DRONES)] = 5
+    layout: Literal["ring", "lattice"] = Field(
+        default="ring",
+        description="ring: a circle of radius_m; lattice: a near-square grid spacing_m apart",
+    )
+    radius_m: PositiveFloat = Field(default=4.0, description="ring: its radius [m]")
+    spacing_m: PositiveFloat = Field(
+        default=10.0, description="lattice: distance between grid neighbours [m]"
+    )
+    breathe_m: NonNegFloat = Field(
+        default=0.0,
+        description=(
+            "lattice: amplitude of a sinusoidal change of the spacing [m] (0: rigid), so "
+            "pairs pass out of sensor and radio range and back; < spacing_m"
+        ),
+    )
+    breathe_period_s: PositiveFloat = Field(
+        default=20.0, description="lattice: period of the spacing's sine [s]"
+    )
     altitude_m: PositiveFloat = 1.5
     altitude_spread_m: NonNegFloat = 0.5
     spin_rad_s: float = 0.1
@@ -67,6 +97,17 @@ class FormationConfig(Model):
             "view, as in relative-localization formation flights) or along the path heading"
         ),
     )
+
+    @model_validator(mode="after")
+    def _breathing(self) -> FormationConfig:
+        if self.breathe_m > 0.0 and self.layout != "lattice":
+            raise ValueError("breathe_m applies to layout: lattice only")
+        if self.breathe_m >= self.spacing_m:
+            raise ValueError(
+                f"breathe_m {self.breathe_m} must be below spacing_m {self.spacing_m} (the "
+                "spacing would reach zero)"
+            )
+        return self
 
 
 class TrajectoryConfig(Model):

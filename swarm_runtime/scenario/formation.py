@@ -5,16 +5,22 @@ World frame W: x forward along the path, y left, z up. Body frame of drone i: x 
 (camera axis), y left, z up. ``T_W_i`` is the pose of body i in W (``p_W = T_W_i @ p_i``).
 
 The formation centre moves along +x from ``trajectory.start_m`` and covers
-``trajectory.length_m`` over ``scenario.duration_s``, with a lateral sine along y. Drone k
-sits on a horizontal circle of ``formation.radius_m`` around the centre at angle
-``2*pi*k/N + spin*t``, at altitude ``altitude_m + altitude_spread_m * sin(2*pi*k/N +
-phase(t))`` with ``phase(t) = 2*pi*ALTITUDE_PHASE_HZ*t``. Its yaw is the heading of the
-centre path plus a wobble of ``yaw_wobble_deg`` at ``yaw_wobble_hz`` with per-drone phase
-``2*pi*k/N``; roll and pitch are small deterministic sines of ``TILT_DEG`` amplitude.
+``trajectory.length_m`` over ``scenario.duration_s``, with a lateral sine along y. In the
+ring (``formation.layout: ring``) drone k sits on a horizontal circle of
+``formation.radius_m`` around the centre at angle ``2*pi*k/N + spin*t``; in the lattice
+(``lattice``) at its grid offset (:func:`lattice_offsets`), scaled to the spacing at t and
+turned by ``spin*t`` about the centre. Either way at altitude ``altitude_m +
+altitude_spread_m * sin(2*pi*k/N + phase(t))`` with ``phase(t) =
+2*pi*ALTITUDE_PHASE_HZ*t``. Its yaw is its base yaw plus a wobble of ``yaw_wobble_deg`` at
+``yaw_wobble_hz`` with per-drone phase ``2*pi*k/N``; roll and pitch are small
+deterministic sines of ``TILT_DEG`` amplitude. The base yaw is the heading of the centre
+path (``facing: path``) or toward the centre (``facing: centre``; a lattice drone on the
+centre itself takes the path heading).
 """
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -32,6 +38,64 @@ TILT_HZ = (0.31, 0.23)  # [Hz] roll and pitch frequencies
 def _drone_phases(n: int) -> np.ndarray:
     """(N,) per-drone phase 2*pi*k/N [rad]."""
     return 2.0 * np.pi * np.arange(n) / n
+
+
+def lattice_shape(n: int) -> tuple[int, int]:
+    """(rows, cols) of the near-square lattice of ``n`` drones: rows = floor(sqrt(n)),
+    cols = ceil(n / rows) (16: 4 x 4, 32: 5 x 7, 64: 8 x 8, 128: 11 x 12); every row is
+    full but the last."""
+    rows = max(1, math.isqrt(n))
+    return rows, math.ceil(n / rows)
+
+
+def lattice_offsets(n: int) -> np.ndarray:
+    """(N, 2) grid offsets of drones 0 .. N-1 in units of the spacing [-; x, y in the
+    formation frame]: drone k in row k // cols (rows along y, the first at +y) and column
+    k % cols (along x), each row centred on x = 0 (the last one may be short), and the
+    rows shifted so that the offsets' mean is 0 (the drones centred on the formation
+    centre)."""
+    rows, cols = lattice_shape(n)  # (rows - 1) * cols < n: no row is empty
+    k = np.arange(n)
+    row, col = k // cols, k % cols
+    in_row = np.where(row == rows - 1, n - (rows - 1) * cols, cols)
+    x = col - (in_row - 1) / 2.0
+    y = (rows - 1) / 2.0 - row
+    return np.stack([x, y - y.mean()], axis=-1)
+
+
+def lattice_spacing_m(scenario: Scenario, times_s: np.ndarray) -> np.ndarray:
+    """(F,) the lattice spacing at each time [m]: ``spacing_m + breathe_m *
+    sin(2*pi*t / breathe_period_s)``."""
+    form = scenario.formation
+    t = np.asarray(times_s, dtype=float).reshape(-1)
+    return form.spacing_m + form.breathe_m * np.sin(2.0 * np.pi * t / form.breathe_period_s)
+
+
+def _horizontal_offsets(
+    scenario: Scenario, t: np.ndarray, phase_k: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """Each drone's horizontal offset from the centre and its yaw toward the centre.
+
+    t: (F, 1) times [s]; phase_k: (1, N) per-drone phases [rad].
+    Returns ((F, N) x offsets [m; W], (F, N) y offsets [m; W], (F, N) yaw toward the
+    centre [rad; about W z], (F, N) bool: the drone is on the centre (no inward
+    direction), or None for the ring).
+    """
+    form = scenario.formation
+    if form.layout == "ring":
+        angle = phase_k + form.spin_rad_s * t  # (F, N)
+        dx, dy = form.radius_m * np.cos(angle), form.radius_m * np.sin(angle)
+        return dx, dy, angle + np.pi, None
+    grid = lattice_offsets(form.drones)  # (N, 2)
+    spacing = lattice_spacing_m(scenario, t[:, 0])[:, None]  # (F, 1)
+    turn = form.spin_rad_s * t  # (F, 1)
+    c, s = np.cos(turn), np.sin(turn)
+    gx, gy = grid[None, :, 0], grid[None, :, 1]
+    dx = spacing * (c * gx - s * gy)
+    dy = spacing * (s * gx + c * gy)
+    on_centre = (grid[:, 0] == 0.0) & (grid[:, 1] == 0.0)
+    inward = np.arctan2(-dy, -dx)
+    return dx, dy, inward, np.broadcast_to(on_centre[None, :], dx.shape)
 
 
 def centre_path_w(scenario: Scenario, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -84,11 +148,11 @@ def formation_poses_w(scenario: Scenario, times_s: np.ndarray) -> np.ndarray:
     t = np.asarray(times_s, dtype=float).reshape(-1, 1)  # (F, 1)
     phase_k = _drone_phases(form.drones)[None, :]  # (1, N)
     centre, heading = centre_path_w(scenario, t[:, 0])
-    angle = phase_k + form.spin_rad_s * t  # (F, N)
+    dx, dy, inward, on_centre = _horizontal_offsets(scenario, t, phase_k)
     alt_phase = 2.0 * np.pi * ALTITUDE_PHASE_HZ * t
-    pos = np.empty(angle.shape + (3,))
-    pos[..., 0] = centre[:, 0:1] + form.radius_m * np.cos(angle)
-    pos[..., 1] = centre[:, 1:2] + form.radius_m * np.sin(angle)
+    pos = np.empty(dx.shape + (3,))
+    pos[..., 0] = centre[:, 0:1] + dx
+    pos[..., 1] = centre[:, 1:2] + dy
     pos[..., 2] = form.altitude_m + form.altitude_spread_m * np.sin(phase_k + alt_phase)
     wobble = np.deg2rad(form.yaw_wobble_deg) * np.sin(
         2.0 * np.pi * form.yaw_wobble_hz * t + phase_k
@@ -96,7 +160,12 @@ def formation_poses_w(scenario: Scenario, times_s: np.ndarray) -> np.ndarray:
     tilt = np.deg2rad(TILT_DEG)
     roll = tilt * np.sin(2.0 * np.pi * TILT_HZ[0] * t + phase_k)
     pitch = tilt * np.cos(2.0 * np.pi * TILT_HZ[1] * t + 2.0 * phase_k)
-    base = heading[:, None] if form.facing == "path" else angle + np.pi  # centre: look inward
+    if form.facing == "path":
+        base = np.broadcast_to(heading[:, None], dx.shape)
+    elif on_centre is None:
+        base = inward  # look inward
+    else:  # a drone on the centre has no inward direction: the path heading
+        base = np.where(on_centre, heading[:, None], inward)
     R = rotation_ypr(base + wobble, pitch, roll)
     return make_pose(R, pos)
 

@@ -17,6 +17,8 @@ from swarm_runtime.scenario.flight import (
     WorldConfig,
 )
 from swarm_runtime.scenario.settings import EstimatorSettings, NetworkConfig, PgoSettings
+from swarm_runtime.wire import WireEncoding
+from swarm_runtime.wire.fields import MAX_DRONES
 
 
 def _matcher(value: Any) -> MatcherSpec:
@@ -78,6 +80,11 @@ class Scenario(Model):
             raise ValueError(f"faults name drones {bad}, but the formation has drones 0..{n - 1}")
         if self.takeoff and len(self.takeoff) != n:
             raise ValueError(f"takeoff has {len(self.takeoff)} poses; give one per drone ({n})")
+        if n > MAX_DRONES and self.network.encoding is WireEncoding.COMPACT:
+            raise ValueError(
+                f"network.encoding compact carries at most {MAX_DRONES} drones (its id masks "
+                f"are 64-bit), the formation has {n}: give network.encoding float32"
+            )
         if self.n_frames > MAX_FRAMES:
             raise ValueError(
                 f"duration_s x rate_hz is {self.n_frames} frames, more than {MAX_FRAMES}: "

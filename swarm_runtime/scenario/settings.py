@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, field_validator
 
-from swarm_runtime.scenario.base import Model, NonNegFloat, PositiveFloat
+from swarm_runtime.scenario.base import Model, NonNegFloat, PositiveFloat, Probability
 from swarm_runtime.wire import WireEncoding
 
 
@@ -188,6 +188,22 @@ class NetworkConfig(Model):
     loopback port and connecting to all the others (explicit endpoints, no scouting)."""
 
     mode: Literal["router", "peer"] = "router"
+    radio_range_m: PositiveFloat | None = Field(
+        default=None,
+        description=(
+            "simulated radio range [m]: an agent hears (takes pvo, poses and state from) "
+            "only the drones this close this frame, which the world tells it with its "
+            "sensors (SensorsMsg.heard_ids); null: everyone hears everyone"
+        ),
+    )
+    radio_loss_at_range: Probability = Field(
+        default=0.0,
+        description=(
+            "with radio_range_m: the probability that a link is lost for a frame grows "
+            "linearly with the distance, from 0 at half the range to this at the range "
+            "(seeded, faults/radio.py)"
+        ),
+    )
     router_endpoint: str | None = Field(
         default=None, description="connect to this router instead of starting one (tcp/HOST:PORT)"
     )

@@ -24,11 +24,18 @@ import numpy as np
 
 from swarm_runtime.errors import MessageError
 
-MAX_DRONES = 64
+MAX_SWARM_DRONES = 128  # drone ids 0 .. 127: what every declared field carries
+MAX_DRONES = 64  # ids 0 .. 63: what the compact encoding's 64-bit id masks carry (compact.py)
 MAX_DETECTIONS = 256
 MAX_FRAME = 2**31
 MAX_COUNT = 2**62
-DIM_LIMITS = {"N": MAX_DRONES, "K": MAX_DRONES, "D": MAX_DETECTIONS}
+# N: drones, K: targets or ranged drones, H: drones heard, D: detections
+DIM_LIMITS = {
+    "N": MAX_SWARM_DRONES,
+    "K": MAX_SWARM_DRONES,
+    "H": MAX_SWARM_DRONES,
+    "D": MAX_DETECTIONS,
+}
 
 F16 = np.dtype("<f2")
 F32 = np.dtype("<f4")
@@ -273,7 +280,7 @@ class Text:
 
 @dataclass(frozen=True)
 class Ids:
-    """A list of drone ids in [0, MAX_DRONES); binds dimension ``dim`` to its length."""
+    """A list of drone ids in [0, MAX_SWARM_DRONES); binds dimension ``dim`` to its length."""
 
     dim: str
     slots: int = 1
@@ -286,7 +293,7 @@ class Ids:
         if not isinstance(x, list) or len(x) > limit:
             raise MessageError(f"{name} must be a list of at most {limit} ids")
         ctx.bind(self.dim, len(x), name)
-        return np.array([check_int(i, name, 0, MAX_DRONES - 1) for i in x], dtype=np.int64)
+        return np.array([check_int(i, name, 0, MAX_SWARM_DRONES - 1) for i in x], dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -413,7 +420,7 @@ class CommCounts:
 
 
 FRAME = Int(0, MAX_FRAME)
-DRONE = Int(0, MAX_DRONES - 1)
+DRONE = Int(0, MAX_SWARM_DRONES - 1)
 COUNT = Int(0, MAX_COUNT)
 
 

@@ -102,6 +102,12 @@ class SensorsMsg:
         "anonymous unit bearings", Array(("D", 3), F32), "", "observer body frame", ("D", 3),
         bound=(-1.001, 1.001),
     )  # fmt: skip
+    heard_ids: np.ndarray = declare(
+        "int, the drones within radio range this frame (network.radio_range_m), the observer "
+        "itself included; (0,) = no radio range, every drone heard, and then left out of the "
+        "payload (as older writers sent it)",
+        Ids("H"), shape=("H",), optional=True, factory=lambda: np.zeros(0, dtype=np.int64),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -292,6 +298,11 @@ class TelemetryMsg:
         "(0 = not measured: an agent's first frame over the network, older writers)",
         Real(), "ms", bound=(0.0, MAX_LATENCY_MS), column="cpu_ms", optional=True,
         default=0.0,
+    )  # fmt: skip
+    out_of_range: int = declare(
+        "neighbour messages dropped because their sender was out of radio range, "
+        "network.radio_range_m (cumulative)",
+        COUNT, column="out_of_range", metric="out_of_range", default=0, optional=True,
     )  # fmt: skip
 
 

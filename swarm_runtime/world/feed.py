@@ -31,8 +31,12 @@ def world_feed(scenario: Scenario) -> Iterator[FeedFrame]:
         yield FeedFrame(truth_message(wf), tuple(sensor_messages(wf)))
 
 
+_NONE = np.zeros(0, dtype=np.int64)  # no heard_ids: no radio range, every drone heard
+
+
 def sensor_messages(wf: WorldFrame) -> list[SensorsMsg]:
-    """One :class:`SensorsMsg` per drone (labels stay out: they are ground truth)."""
+    """One :class:`SensorsMsg` per drone (labels stay out: they are ground truth); with a
+    radio range, the drones it hears this frame (itself included) in ``heard_ids``."""
     out = []
     for s in wf.sensors:
         ids = np.flatnonzero(np.isfinite(s.ranges_m))
@@ -46,6 +50,7 @@ def sensor_messages(wf: WorldFrame) -> list[SensorsMsg]:
                 range_ids=ids,
                 ranges_m=s.ranges_m[ids],
                 bearings=s.bearings,
+                heard_ids=_NONE if s.heard is None else np.flatnonzero(s.heard),
             )
         )
     return out

@@ -1,8 +1,9 @@
 """The simulated world: true poses, visibility and every drone's sensors, frame by frame.
 
 Randomness comes from ``np.random.SeedSequence(scenario.seed)`` spawned into one child
-per concern (forest, pvo, uwb, camera), so changing one sensor's settings never shifts
-another's draws. :meth:`World.frames` restarts the sensor streams on every call: two
+per concern (forest, pvo, uwb, camera, faults, radio), so changing one sensor's settings
+never shifts another's draws (nor does a new stream: a child's draws do not depend on how
+many are spawned). :meth:`World.frames` restarts the sensor streams on every call: two
 iterations (or two worlds from the same scenario) give bit-identical frames.
 """
 
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_runtime.faults.radio import heard_matrix
 from swarm_runtime.faults.sensors import black_out, camera_at, uwb_faults
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.scenario.formation import formation_poses_w, frame_times_s
@@ -20,7 +22,7 @@ from swarm_runtime.world.forest import make_obstacles
 from swarm_runtime.world.sensors import detections, pvo_increments, uwb_ranges
 from swarm_runtime.world.visibility import blocked_matrix, visible_matrix
 
-STREAMS = ("forest", "pvo", "uwb", "camera", "faults")  # order of the spawned seed sequences
+STREAMS = ("forest", "pvo", "uwb", "camera", "faults", "radio")  # order of the seed children
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,6 +35,8 @@ class DroneSensors:
     ranges_m: (N,) UWB range to every drone [m]; nan = no range (self, dropout, too far).
     bearings: (D, 3) anonymous unit detection bearings [-; body frame].
     labels: (D,) int true drone id of each detection, -1 for a fake (recorder only).
+    heard: (N,) bool, the drones within radio range this frame (itself included); None:
+        no radio range, every drone heard (``network.radio_range_m``).
     """
 
     drone: int
@@ -40,6 +44,7 @@ class DroneSensors:
     ranges_m: np.ndarray
     bearings: np.ndarray
     labels: np.ndarray
+    heard: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,7 +56,9 @@ class WorldFrame:
     visible: (N, N) bool, [i, j] = i sees j.
     sensors: one :class:`DroneSensors` per drone, in drone order.
     blocked: (N, N) bool, [i, j] = the line of sight i-j passes through a tree (the
-        simulator always fills it; None only in hand-made frames).
+        simulator always fills it, testing the pairs within camera or UWB range, farther
+        ones False; None only in hand-made frames).
+    heard: (N, N) bool, [i, j] = i hears j by radio; None: no radio range.
     """
 
     frame: int
@@ -60,6 +67,7 @@ class WorldFrame:
     visible: np.ndarray
     sensors: tuple[DroneSensors, ...]
     blocked: np.ndarray | None = None
+    heard: np.ndarray | None = None
 
 
 class World:
@@ -103,11 +111,12 @@ class World:
         times = frame_times_s(sc)
         all_poses = formation_poses_w(sc, times)
         rng_pvo, rng_uwb, rng_cam = self._rng("pvo"), self._rng("uwb"), self._rng("camera")
-        rng_faults = self._rng("faults")
+        rng_faults, rng_radio = self._rng("faults"), self._rng("radio")
         faults = sc.faults
+        sensed_m = max(sens.camera.range_m, sens.uwb.max_range_m)  # farther: no line tested
         for k, t in enumerate(times):
             poses = all_poses[k]
-            blocked = blocked_matrix(poses[:, :3, 3], self._obstacles)
+            blocked = blocked_matrix(poses[:, :3, 3], self._obstacles, sensed_m)
             visible = visible_matrix(poses, self._obstacles, sens.camera, sens.led, blocked)
             prev = all_poses[k - 1] if k > 0 else None
             dT = pvo_increments(prev, poses, sens.pvo, rng_pvo)
@@ -115,7 +124,9 @@ class World:
             dets = detections(poses, visible, camera_at(sens.camera, faults, t), rng_cam)
             ranges = uwb_faults(ranges, float(t), faults.uwb_faults, rng_faults)
             dets = black_out(dets, faults, t)
+            heard = heard_matrix(poses[:, :3, 3], sc.network, rng_radio)
             sensors = tuple(
-                DroneSensors(i, dT[i], ranges[i], b, lab) for i, (b, lab) in enumerate(dets)
+                DroneSensors(i, dT[i], ranges[i], b, lab, None if heard is None else heard[i])
+                for i, (b, lab) in enumerate(dets)
             )
-            yield WorldFrame(k, float(t), poses, visible, sensors, blocked)
+            yield WorldFrame(k, float(t), poses, visible, sensors, blocked, heard)

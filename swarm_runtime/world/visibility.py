@@ -7,6 +7,8 @@ drone emit around its body -x axis. Obstacles are vertical cylinders, rows
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from swarm_runtime.scenario import CameraConfig, LedConfig
@@ -68,24 +70,59 @@ def segment_blocked(p_a: np.ndarray, p_b: np.ndarray, obstacles: np.ndarray) -> 
     lead = a.shape[:-1]
     if obs.shape[0] == 0:
         return np.zeros(lead, dtype=bool)
-    a = a[..., None, :]  # (..., 1, 3)
-    d = b[..., None, :] - a  # (..., 1, 3)
-    f = obs[:, :2] - a[..., :2]  # (..., K, 2)
-    dd = np.sum(d[..., :2] ** 2, axis=-1)  # (..., 1)
+    return np.any(_hits(a[..., None, :], b[..., None, :], obs), axis=-1)
+
+
+def _hits(a: np.ndarray, b: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """Whether segment a-b passes through cylinder ``obs``, elementwise.
+
+    a, b: (..., 3) segment ends [m; W]; obs: (..., 4) cylinders, broadcast against them.
+    Returns (...) bool (the test of :func:`segment_blocked`, one segment-cylinder pair
+    per element).
+    """
+    d = b - a
+    f = obs[..., :2] - a[..., :2]
+    dd = np.sum(d[..., :2] ** 2, axis=-1)
     s = np.sum(f * d[..., :2], axis=-1) / np.where(dd > 0, dd, 1.0)
-    s = np.clip(s, 0.0, 1.0)  # (..., K)
+    s = np.clip(s, 0.0, 1.0)
     gap = f - s[..., None] * d[..., :2]
-    near = np.sum(gap**2, axis=-1) <= obs[:, 2] ** 2
-    low = a[..., 2] + s * d[..., 2] <= obs[:, 3]
-    return np.any(near & low, axis=-1)
+    near = np.sum(gap**2, axis=-1) <= obs[..., 2] ** 2
+    low = a[..., 2] + s * d[..., 2] <= obs[..., 3]
+    return near & low
 
 
-def blocked_matrix(positions_w: np.ndarray, obstacles: np.ndarray) -> np.ndarray:
+DENSE_TESTS = 200_000  # segment x cylinder tests done all at once; more: cylinders near each
+RANGE_SLACK = 1e-6  # [m] pairs this much beyond max_range_m are still tested (rounding)
+
+
+def _blocked_near(a: np.ndarray, b: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """:func:`segment_blocked` of (P,) segments, each tested only against the cylinders
+    whose centre is within its half-length plus the largest radius of its midpoint (in
+    x-y; no other can touch it): the same tests, for many segments among many trees."""
+    from scipy.spatial import cKDTree  # here: agents import this package, not the trees
+
+    mid = 0.5 * (a[:, :2] + b[:, :2])
+    reach = 0.5 * np.linalg.norm(b[:, :2] - a[:, :2], axis=1) + obs[:, 2].max() + RANGE_SLACK
+    lists = cKDTree(obs[:, :2]).query_ball_point(mid, reach)
+    counts = np.fromiter((len(x) for x in lists), dtype=np.intp, count=len(lists))
+    seg = np.repeat(np.arange(a.shape[0]), counts)
+    cyl = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.intp, count=counts.sum())
+    out = np.zeros(a.shape[0], dtype=bool)
+    out[seg[_hits(a[seg], b[seg], obs[cyl])]] = True
+    return out
+
+
+def blocked_matrix(
+    positions_w: np.ndarray, obstacles: np.ndarray, max_range_m: float | None = None
+) -> np.ndarray:
     """Pairwise line-of-sight occlusion, symmetric.
 
     positions_w: (N, 3) drone positions [m; W].
     obstacles: (K, 4) cylinders [x_m, y_m, radius_m, height_m].
-    Returns (N, N) bool, [i, j] = the segment i-j is blocked (diagonal False).
+    max_range_m: test only the pairs this close [m] (no sensor reaches farther); None:
+        every pair.
+    Returns (N, N) bool, [i, j] = the segment i-j is blocked (diagonal False; False for
+    pairs beyond ``max_range_m``).
     """
     pos = np.asarray(positions_w, dtype=float).reshape(-1, 3)
     obs = np.asarray(obstacles, dtype=float).reshape(-1, 4)
@@ -94,11 +131,18 @@ def blocked_matrix(positions_w: np.ndarray, obstacles: np.ndarray) -> np.ndarray
     out = np.zeros((n, n), dtype=bool)
     if n == 0:
         return out
+    if max_range_m is not None:
+        close = np.linalg.norm(pos[ju] - pos[iu], axis=-1) <= max_range_m + RANGE_SLACK
+        iu, ju = iu[close], ju[close]
     # every segment lies in the drones' x-y bounding box: skip cylinders that cannot touch it
     lo, hi = pos[:, :2].min(axis=0), pos[:, :2].max(axis=0)
     r = obs[:, 2:3]
     near = np.all((obs[:, :2] >= lo - r) & (obs[:, :2] <= hi + r), axis=1)
-    hit = segment_blocked(pos[iu], pos[ju], obs[near])
+    obs = obs[near]
+    if iu.size * obs.shape[0] <= DENSE_TESTS or obs.shape[0] == 0:
+        hit = segment_blocked(pos[iu], pos[ju], obs)
+    else:
+        hit = _blocked_near(pos[iu], pos[ju], obs)
     out[iu, ju] = hit
     out[ju, iu] = hit
     return out

@@ -37,7 +37,7 @@ from swarm_runtime.wire import (
     kind_code,
 )
 from swarm_runtime.wire import quantization as qz
-from swarm_runtime.wire.fields import BoundsError, fields_of
+from swarm_runtime.wire.fields import MAX_SWARM_DRONES, BoundsError, fields_of
 
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 ROUND_TRIP = settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -402,8 +402,9 @@ def test_wrong_field_counts(msg: Message, encoding: WireEncoding) -> None:
     f = _fields(msg, encoding)
     # telemetry of older agents had 14 fields (before pgo_skipped), still accepted
     short = f[:13] if isinstance(msg, TelemetryMsg) else f[:-1]
-    # poses without bearings leave their optional last field out: one more is bearings
-    extra = [*f, 0, 0] if isinstance(msg, PosesMsg) else [*f, 0]
+    # poses without bearings and sensors without heard_ids leave their optional last
+    # field out: one more is that field
+    extra = [*f, 0, 0] if isinstance(msg, PosesMsg | SensorsMsg) else [*f, 0]
     for bad in (short, extra, f[:2]):
         with pytest.raises(MessageError, match="fields, expected"):
             decode(_pack(bad))
@@ -420,7 +421,7 @@ def _bad_cases() -> list[tuple[str, bytes]]:
         ("frame-float", _with(pv, 2, 3.0)),
         ("frame-negative", _with(pv, 2, -1)),
         ("frame-huge", _with(co, 3, 2**40)),
-        ("drone-64", _with(pv, 3, MAX_DRONES)),
+        ("drone-128", _with(pv, 3, MAX_SWARM_DRONES)),
         ("drone-negative", _with(po, 3, -1)),
         ("drone-none", _with(te, 3, None)),
         ("time-str", _with(s, 3, "0.3")),
@@ -444,11 +445,11 @@ def _bad_cases() -> list[tuple[str, bytes]]:
         ("telemetry-t-inf", _with(te, 4, np.full((3, 3), np.inf).tobytes())),
         ("telemetry-var-nan", _with(te, 5, np.full(3, np.nan, "<f4").tobytes())),
         # ids
-        ("range-ids-64", _with(s, 6, [0, 1, 64])),
+        ("range-ids-128", _with(s, 6, [0, 1, MAX_SWARM_DRONES])),
         ("range-ids-negative", _with(s, 6, [0, -1, 3])),
         ("range-ids-not-list", _with(s, 6, b"\x00\x01\x03")),
         ("range-ids-bool", _with(s, 6, [0, True, 3])),
-        ("range-ids-too-many", _with(s, 6, list(range(64)) + [0])),
+        ("range-ids-too-many", _with(s, 6, list(range(MAX_SWARM_DRONES)) + [0])),
         ("poses-ids-str", _with(po, 4, ["a", "b"])),
         ("truth-label-out-of-range", _with(tr, 5, [[3], [], [0]])),
         ("truth-label-below-fake", _with(tr, 5, [[-2], [], [0]])),

@@ -6,14 +6,17 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import msgpack
 import numpy as np
 import pytest
 
 from swarm_runtime.scenario import Scenario, load_scenario
+from swarm_runtime.wire import encode
 from swarm_runtime.world import World, WorldFrame
+from swarm_runtime.world.feed import world_feed
 
 SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
-SHIPPED = ["demo", "los-5", "nlos-5", "forest-8", "forest-16"]
+SHIPPED = ["demo", "los-5", "nlos-5", "forest-8", "forest-16", "swarm-16", "swarm-pass-16"]
 
 
 def _scenario(**extra: object) -> Scenario:
@@ -138,3 +141,54 @@ def test_sensor_fault_windows() -> None:
         assert all(len(s.labels) == sc.sensors.camera.slots for s in wf.sensors)
     for wf in frames[22:]:
         assert all(np.isnan(s.ranges_m).all() for s in wf.sensors)
+
+
+def _radio(**network: object) -> Scenario:
+    return _scenario(
+        formation={"drones": 9, "layout": "lattice", "spacing_m": 10.0, "spin_rad_s": 0.3},
+        network=network,
+    )
+
+
+def test_heard_comes_from_the_true_positions_and_the_radio_range() -> None:
+    sc = _radio(radio_range_m=12.0)
+    frames = list(World(sc).frames())
+    for f in frames:
+        assert f.heard is not None
+        p = f.poses_w[:, :3, 3]
+        d = np.linalg.norm(p[:, None] - p[None, :], axis=-1)
+        np.testing.assert_array_equal(f.heard, d <= 12.0)
+        for s in f.sensors:
+            assert s.heard is not None
+            np.testing.assert_array_equal(s.heard, f.heard[s.drone])
+    # the 3 x 3 lattice: row and column neighbours (10 m) heard, diagonals (14.1 m) not
+    assert frames[0].heard.sum(axis=1).tolist() == [3, 4, 3, 4, 5, 4, 3, 4, 3]
+    feed = next(world_feed(sc))
+    assert feed.sensors[4].heard_ids.tolist() == [1, 3, 4, 5, 7]  # itself included
+    assert feed.sensors[0].heard_ids.tolist() == [0, 1, 3]
+
+
+def test_no_radio_range_is_no_heard_set_and_the_feed_as_before() -> None:
+    a, b = World(_radio()), World(_radio(radio_range_m=1000.0))
+    for fa, fb, ff in zip(a.frames(), b.frames(), world_feed(_radio()), strict=True):
+        assert fa.heard is None and all(s.heard is None for s in fa.sensors)
+        assert fb.heard is not None and fb.heard.all()
+        _assert_same(fa, fb)  # the radio's draws shift no sensor's
+        for msg in ff.sensors:
+            assert msg.heard_ids.size == 0  # left out of the payload: as before the field
+            fields = msgpack.unpackb(encode(msg), raw=False)
+            assert len(fields) == 9
+
+
+def test_radio_loss_is_seeded_and_shifts_no_sensor() -> None:
+    lossy = _radio(radio_range_m=14.5, radio_loss_at_range=1.0)
+    runs = [list(World(lossy).frames()) for _ in range(2)]
+    clean = list(World(_radio(radio_range_m=14.5)).frames())
+    lost = 0
+    for fa, fb, fc in zip(*runs, clean, strict=True):
+        assert fa.heard is not None and fb.heard is not None and fc.heard is not None
+        np.testing.assert_array_equal(fa.heard, fb.heard)
+        assert (fa.heard <= fc.heard).all()  # the loss only removes links in range
+        lost += int((fc.heard & ~fa.heard).sum())
+        _assert_same(fa, fc)
+    assert lost > 0

@@ -1,12 +1,15 @@
-"""Visibility: hand-made cases for FOV, LED cone, range and tree occlusion."""
+"""Visibility: hand-made cases for FOV, LED cone, range and tree occlusion; the occlusion
+of many drones among many trees."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from estimator.geometry import make_pose
 from swarm_runtime.scenario import CameraConfig, LedConfig
 from swarm_runtime.scenario.formation import rotation_ypr
+from swarm_runtime.world import visibility
 from swarm_runtime.world.visibility import (
     blocked_matrix,
     in_fov,
@@ -113,3 +116,42 @@ def test_tree_between_drones_hides_them() -> None:
 def test_single_drone_sees_nobody() -> None:
     vis = visible_matrix(_poses((0, 0, 1.5, 0)), NO_TREES, CAMERA, LED)
     assert vis.shape == (1, 1) and not vis.any()
+
+
+def _random_forest(seed: int, n_drones: int, n_trees: int, size_m: float) -> tuple:
+    rng = np.random.default_rng(seed)
+    pos = np.column_stack([rng.uniform(0, size_m, (n_drones, 2)), rng.uniform(0.5, 2.5, n_drones)])
+    trees = np.column_stack(
+        [rng.uniform(-5, size_m + 5, (n_trees, 2)), rng.uniform(0.1, 0.6, n_trees),
+         rng.uniform(1.0, 3.0, n_trees)]
+    )  # fmt: skip
+    return pos, trees
+
+
+def test_blocked_matrix_of_many_trees_tests_only_the_nearby_ones_with_the_same_result(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Many segments among many trees take the per-segment cut (a tree farther from a
+    segment's midpoint than its half-length plus the largest radius cannot touch it): the
+    same matrix as every segment against every tree."""
+    for seed in range(3):
+        pos, trees = _random_forest(seed, 40, 3000, 120.0)
+        assert visibility.DENSE_TESTS < 780 * 3000  # takes the cut
+        cut = blocked_matrix(pos, trees)
+        monkeypatch.setattr(visibility, "DENSE_TESTS", 10**9)
+        dense = blocked_matrix(pos, trees)
+        monkeypatch.undo()
+        np.testing.assert_array_equal(cut, dense)
+        assert 0 < dense.sum() < dense.size - 40
+        iu, ju = np.triu_indices(40, k=1)
+        np.testing.assert_array_equal(dense[iu, ju], segment_blocked(pos[iu], pos[ju], trees))
+
+
+def test_blocked_matrix_leaves_pairs_beyond_the_range_untested() -> None:
+    pos, trees = _random_forest(5, 30, 2000, 80.0)
+    full = blocked_matrix(pos, trees)
+    near = blocked_matrix(pos, trees, max_range_m=30.0)
+    d = np.linalg.norm(pos[:, None] - pos[None, :], axis=-1)
+    np.testing.assert_array_equal(near[d <= 30.0], full[d <= 30.0])
+    assert not near[d > 30.0].any() and full[d > 30.0].any()
+    assert (near == near.T).all()

@@ -1,0 +1,43 @@
+# swarm-128: 128 drones on a lattice in a forest, for the scale of bounded neighbourhoods.
+# Lattice: 11 x 12 drones 14 m apart (rows along y, the last one short where N is
+# not rows x cols), facing the centre, turning at 0.02 rad/s as a rigid body, 52 m at 2 m/s
+# in 26 s through forest-16's forest density (450 trees per 2100 m^2: 11191 trees on
+# 256 x 204 m, the formation's sweep plus 6 m). UWB range 30 m, radio range 32 m (no loss),
+# float32 encoding (compact carries at most 64 drones); matcher, rate and duration of
+# forest-16; 8 camera slots (at most 4 neighbours within the camera's 15 m).
+# The swarm-16/32/64/128 files differ only in the drone count and the area (docs/scenarios.md).
+# Measured (the world alone, seed 16), others within UWB range, min / median / max:
+#   interior drones (all 8 lattice neighbours, 86 of them): 10 / 12 / 12 at t = 0, the same
+#   over the flight (rigid); every drone: 5 / 11 / 12. Heard by radio (32 m): 7 / 17 / 20.
+#   87.0 visible pairs per frame, 66% of the would-be-visible pairs blocked by a trunk,
+#   0.64 real detections per drone-frame, fakes in 54% of the drone-frames.
+# Offline: not run to the end (10 frames: 223 ms per agent-frame, p50; about 1.2-2 h for
+#   the flight with every agent tracking all 127 others); the world alone takes 8 s (12 s
+#   with its messages).
+name: swarm-128
+description: 128 drones on a 14 m lattice, 52 m through forest-16's forest density
+seed: 16
+duration_s: 26
+rate_hz: 10
+world:
+  area_m: [256, 204, 3]
+  forest:
+    count: 11191
+    radius_m: [0.15, 0.4]
+    clearance_m: 0.4
+formation:
+  layout: lattice
+  drones: 128
+  spacing_m: 14.0
+  facing: centre
+  yaw_wobble_deg: 20
+  spin_rad_s: 0.02
+trajectory:
+  start_m: [-26, 0]
+  length_m: 52
+sensors:
+  uwb:
+    max_range_m: 30
+network:
+  radio_range_m: 32
+  encoding: float32

@@ -1,0 +1,42 @@
+# swarm-64: 64 drones on a lattice in a forest, for the scale of bounded neighbourhoods.
+# Lattice: 8 x 8 drones 14 m apart (rows along y, the last one short where N is
+# not rows x cols), facing the centre, turning at 0.02 rad/s as a rigid body, 52 m at 2 m/s
+# in 26 s through forest-16's forest density (450 trees per 2100 m^2: 6364 trees on
+# 198 x 150 m, the formation's sweep plus 6 m). UWB range 30 m, radio range 32 m (no loss),
+# float32 encoding (compact carries at most 64 drones); matcher, rate and duration of
+# forest-16; 8 camera slots (at most 4 neighbours within the camera's 15 m).
+# The swarm-16/32/64/128 files differ only in the drone count and the area (docs/scenarios.md).
+# Measured (the world alone, seed 16), others within UWB range, min / median / max:
+#   interior drones (all 8 lattice neighbours, 36 of them): 10 / 11 / 12 at t = 0, the same
+#   over the flight (rigid); every drone: 5 / 10.5 / 12. Heard by radio (32 m): 7 / 15.5 / 20.
+#   44.8 visible pairs per frame, 65% of the would-be-visible pairs blocked by a trunk,
+#   0.67 real detections per drone-frame, fakes in 54% of the drone-frames.
+# Offline (this 2-core machine, every agent tracking all 63 others): 637 s wall, RPE 26.1 m
+#   over all pairs (5.50 m within 30 m, 3.85 m within 15 m), match F1 0.56.
+name: swarm-64
+description: 64 drones on a 14 m lattice, 52 m through forest-16's forest density
+seed: 16
+duration_s: 26
+rate_hz: 10
+world:
+  area_m: [198, 150, 3]
+  forest:
+    count: 6364
+    radius_m: [0.15, 0.4]
+    clearance_m: 0.4
+formation:
+  layout: lattice
+  drones: 64
+  spacing_m: 14.0
+  facing: centre
+  yaw_wobble_deg: 20
+  spin_rad_s: 0.02
+trajectory:
+  start_m: [-26, 0]
+  length_m: 52
+sensors:
+  uwb:
+    max_range_m: 30
+network:
+  radio_range_m: 32
+  encoding: float32
