@@ -51,6 +51,8 @@ MIN_VAR_RAD2 = 1e-6  # [rad^2] floor of any rotation variance
 # singular information matrix cannot blow the next prior up (seen: variances of 1e7 m^2).
 MAX_VAR_M2 = 100.0  # [m^2]
 MAX_VAR_RAD2 = 0.25  # [rad^2], about 29 degrees standard deviation
+SELF = -1  # the observer's entry in the drone -> variable table
+UNTRACKED = -2  # a drone outside the observer's neighbourhood
 _LO = np.array([MIN_VAR_RAD2] * 3 + [MIN_VAR_M2] * 3)
 _HI = np.array([MAX_VAR_RAD2] * 3 + [MAX_VAR_M2] * 3)
 
@@ -100,20 +102,72 @@ class LocalEstimator:
         T_i_j: np.ndarray,
         var_t: np.ndarray,
         var_r: np.ndarray,
+        neighbours: Sequence[int] | np.ndarray | None = None,
     ) -> None:
-        """T_i_j: (N, 4, 4) initial poses; var_t: (N,) [m^2]; var_r: (N,) [rad^2]."""
+        """T_i_j: (N, 4, 4) initial poses; var_t: (N,) [m^2]; var_r: (N,) [rad^2];
+        neighbours: the drones estimated (the neighbourhood; default every other drone)."""
         n, i = config.n_drones, config.self_id
         if not 0 <= i < n:
             raise ValueError(f"self_id {i} outside [0, {n})")
         self.config = config
         self.matcher = matcher
-        self.others = np.array([j for j in range(n) if j != i], dtype=np.int64)
-        self.reset(T_i_j, var_t, var_r)
-        self._slot = np.full(n, -1, dtype=np.int64)  # drone id -> variable index, -1 = self
+        self.others = _neighbour_ids(n, i, neighbours)
+        # drone id -> variable index; SELF for the observer, UNTRACKED outside the set
+        self._slot = np.full(n, UNTRACKED, dtype=np.int64)
+        self._slot[i] = SELF
         self._slot[self.others] = np.arange(self.others.size)
+        self.T: np.ndarray  # (P, 4, 4) T_i_j of the neighbours estimated
+        self.cov: np.ndarray  # (P, 6, 6) their covariances' diagonal blocks
+        self.cov_joint: np.ndarray | None  # (6P, 6P) their joint covariance, if kept
+        self.reset(T_i_j, var_t, var_r)
         self._front: FrontEnd | None = None
         # (P,) position variance after / before the last frame's update, in [0, 1]
         self.gain = np.ones(self.others.size)
+
+    def set_neighbours(
+        self,
+        neighbours: Sequence[int] | np.ndarray,
+        T_i_j: np.ndarray,
+        var_t: np.ndarray,
+        var_r: np.ndarray,
+    ) -> None:
+        """Change the set of drones estimated, between frames: a drone that stays keeps
+        its pose, its covariance and its correlations with the others that stay; one that
+        leaves is dropped from the state and its joint covariance; one that enters starts
+        from ``T_i_j[j]`` (N, 4, 4) with the variances ``var_t[j]`` [m^2] and
+        ``var_r[j]`` [rad^2] (N,), uncorrelated with the rest. Rows of drones that stay are
+        not read."""
+        if self._front is not None:
+            raise RuntimeError("set_neighbours() between predict() and update()")
+        cfg = self.config
+        n = cfg.n_drones
+        new = _neighbour_ids(n, cfg.self_id, neighbours)
+        if np.array_equal(new, self.others):
+            return
+        old_slot = self._slot[new]  # (P',) the old variable of each, < 0 if it enters
+        kept = old_slot >= 0
+        T = np.asarray(T_i_j, dtype=float).reshape(n, 4, 4)[new].copy()
+        T[kept] = self.T[old_slot[kept]]
+        fresh = np.zeros((new.size, 6, 6))
+        enter = new[~kept]
+        vr = np.asarray(var_r, dtype=float).reshape(n)[enter]
+        vt = np.asarray(var_t, dtype=float).reshape(n)[enter]
+        fresh[np.flatnonzero(~kept)[:, None], [0, 1, 2], [0, 1, 2]] = vr[:, None]
+        fresh[np.flatnonzero(~kept)[:, None], [3, 4, 5], [3, 4, 5]] = vt[:, None]
+        cov = fresh
+        cov[kept] = self.cov[old_slot[kept]]
+        if self.cov_joint is not None:
+            joint = block_diagonal(fresh)
+            rows = (6 * old_slot[kept, None] + np.arange(6)).reshape(-1)
+            at = (6 * np.flatnonzero(kept)[:, None] + np.arange(6)).reshape(-1)
+            joint[np.ix_(at, at)] = self.cov_joint[np.ix_(rows, rows)]
+            self.cov_joint = joint
+        gain = np.ones(new.size)
+        gain[kept] = self.gain[old_slot[kept]]
+        self.others, self.T, self.cov, self.gain = new, T, cov, gain
+        self._slot[:] = UNTRACKED
+        self._slot[cfg.self_id] = SELF
+        self._slot[new] = np.arange(new.size)
 
     def reset(self, T_i_j: np.ndarray, var_t: np.ndarray, var_r: np.ndarray) -> None:
         """Restart from new poses (N, 4, 4) and variances (N,) [m^2], (N,) [rad^2]."""
@@ -121,7 +175,7 @@ class LocalEstimator:
         self.T = np.asarray(T_i_j, dtype=float).reshape(n, 4, 4)[self.others].copy()
         vt = np.asarray(var_t, dtype=float).reshape(n)[self.others]
         vr = np.asarray(var_r, dtype=float).reshape(n)[self.others]
-        self.cov = np.zeros((n - 1, 6, 6))
+        self.cov = np.zeros((self.others.size, 6, 6))
         self.cov[:, [0, 1, 2], [0, 1, 2]] = vr[:, None]
         self.cov[:, [3, 4, 5], [3, 4, 5]] = vt[:, None]
         self.cov_joint = block_diagonal(self.cov) if self.config.joint_prior else None
@@ -146,6 +200,13 @@ class LocalEstimator:
     def _ego_on(self) -> bool:
         c = self.config
         return c.ego and c.pgo_enabled and c.use_observations
+
+    @property
+    def tracked(self) -> np.ndarray:
+        """(N,) bool: the drones this observer estimates (its neighbourhood)."""
+        out = np.zeros(self.config.n_drones, dtype=bool)
+        out[self.others] = True
+        return out
 
     def estimate(self, match: MatchResult | None = None) -> FrameEstimate:
         """The current state as a :class:`FrameEstimate` over all N drones."""
@@ -356,7 +417,9 @@ class LocalEstimator:
         if s is None:
             return None
         ids = np.asarray(sh.ids, dtype=np.int64).reshape(-1)
-        return s, ids, (ids != sh.src) & (ids >= 0) & (ids < self.config.n_drones)
+        ok = (ids != sh.src) & (ids >= 0) & (ids < self.config.n_drones)
+        ok[ok] = self._slot[ids[ok]] != UNTRACKED  # of the observer and its neighbourhood
+        return s, ids, ok
 
     def _pair_factors(self, shares: tuple[Share, ...]) -> PairRangeFactors | None:
         """Neighbours' own UWB ranges as pair-range factors; None if there are none."""
@@ -405,6 +468,21 @@ class LocalEstimator:
             t=np.concatenate(t_l),
             var=np.maximum(var * cfg.observation_var_scale, MIN_VAR_M2),
         )
+
+
+def _neighbour_ids(
+    n: int, self_id: int, neighbours: Sequence[int] | np.ndarray | None
+) -> np.ndarray:
+    """The sorted ids (P,) of the drones estimated: ``neighbours`` (default every drone
+    but the observer), checked."""
+    if neighbours is None:
+        return np.array([j for j in range(n) if j != self_id], dtype=np.int64)
+    ids = np.unique(np.asarray(list(neighbours), dtype=np.int64))
+    if ids.size and (ids[0] < 0 or ids[-1] >= n or self_id in ids):
+        raise ValueError(
+            f"neighbours {ids.tolist()} must be drones of [0, {n}) other than {self_id}"
+        )
+    return ids
 
 
 def solve(graph: PoseGraph, config: PgoConfig) -> SolveResult:

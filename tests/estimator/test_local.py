@@ -176,3 +176,83 @@ def test_a_frame_without_its_pgo_is_a_kalman_update_of_its_front_end(joint: bool
     var_k, var_off = np.trace(cov_k[0, 3:, 3:]) / 3, np.trace(cov_off[0, 3:, 3:]) / 3
     assert var_k < var_off and var_k < np.trace(fe.cov[0, 3:, 3:]) / 3
     np.testing.assert_allclose(T_off[0, :3, 3], fe.match.position[0], atol=1e-12)
+
+
+def _four(neighbours: list[int] | None = None) -> LocalEstimator:
+    n = 4
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[1:, :3, 3] = [[3.0, 0.0, 0.0], [0.0, 4.0, 0.0], [0.0, -5.0, 0.0]]
+    cfg = EstimatorConfig(n_drones=n, self_id=0, use_ranges=False)
+    return LocalEstimator(
+        cfg, SimpleMatcher(0.99), T, np.full(n, 1.0), np.full(n, 1e-4), neighbours
+    )
+
+
+def test_a_neighbourhood_estimates_only_its_members() -> None:
+    est = _four([3, 1])
+    assert est.others.tolist() == [1, 3]
+    assert est.tracked.tolist() == [False, True, False, True]
+    assert est.slot(2) is None and est.slot(3) == 1
+    np.testing.assert_allclose(est.T[:, :3, 3], [[3.0, 0.0, 0.0], [0.0, -5.0, 0.0]])
+    assert est.cov_joint is not None and est.cov_joint.shape == (12, 12)
+    with pytest.raises(ValueError, match="other than 0"):
+        _four([0, 1])
+
+
+def test_set_neighbours_keeps_those_that_stay_with_their_correlations() -> None:
+    """Drone 1 shares a precise view of drone 2: the joint prior correlates them. When 3
+    enters and 1 stays, 1's block and its correlation with 2 are kept; 3 starts from the
+    given pose, uncorrelated; when 2 leaves, its rows go."""
+    est = _four([1, 2])
+    est.predict(_blind_frame(4))
+    share = Share(
+        src=1, ids=np.array([2]), t=np.array([[-3.0, 4.0, 0.0]]), var=np.full(1, 1e-4),
+        observed=np.array([True]),
+    )  # fmt: skip
+    est.update((share,))
+    assert est.cov_joint is not None
+    before_12 = est.cov_joint[3:6, 9:12].copy()
+    before_1 = est.cov_joint[:6, :6].copy()
+    assert np.abs(before_12).max() > 1e-3  # the share correlated 1 and 2
+    T_new = np.tile(np.eye(4), (4, 1, 1))
+    T_new[3, :3, 3] = [0.0, -6.0, 0.0]
+    est.set_neighbours([1, 2, 3], T_new, np.full(4, 2.0), np.full(4, 0.01))
+    assert est.others.tolist() == [1, 2, 3]
+    np.testing.assert_allclose(est.cov_joint[:6, :6], before_1)
+    np.testing.assert_allclose(est.cov_joint[3:6, 9:12], before_12)
+    np.testing.assert_allclose(est.cov_joint[12:, 12:], np.diag([0.01] * 3 + [2.0] * 3))
+    assert np.all(est.cov_joint[:12, 12:] == 0.0)
+    np.testing.assert_allclose(est.T[2, :3, 3], [0.0, -6.0, 0.0])
+    est.set_neighbours([1, 3], T_new, np.full(4, 2.0), np.full(4, 0.01))
+    assert est.cov_joint.shape == (12, 12) and est.slot(2) is None
+    np.testing.assert_allclose(est.cov_joint[:6, :6], before_1)
+    np.testing.assert_allclose(est.T[1, :3, 3], [0.0, -6.0, 0.0])
+    est.predict(_blind_frame(4))
+    with pytest.raises(RuntimeError, match="between predict"):
+        est.set_neighbours([1], T_new, np.ones(4), np.ones(4))
+
+
+def test_shares_about_drones_outside_the_neighbourhood_make_no_factors(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    seen: list[PoseGraph] = []
+    solve = local.solve
+
+    def spy(graph: PoseGraph, cfg: object = None) -> SolveResult:
+        seen.append(graph)
+        return solve(graph, cfg)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(local, "solve", spy)
+    est = _four([1, 3])
+    est.predict(_blind_frame(4))
+    shares = (
+        Share(src=1, ids=np.array([0, 2, 3]),
+              t=np.array([[-3.0, 0, 0], [-3.0, 4, 0], [-3.0, -5, 0]]),
+              var=np.full(3, 0.01), observed=np.ones(3, dtype=bool)),
+        Share(src=2, ids=np.array([1]), t=np.array([[3.0, -4, 0]]), var=np.full(1, 0.01),
+              observed=np.ones(1, dtype=bool)),
+    )  # fmt: skip
+    est.update(shares)
+    (sh,) = factors_of(seen[0], ShareFactors)
+    # only drone 1's views of us (-1) and of drone 3 (variable 1); 2 is no variable
+    assert sorted(zip(sh.src.tolist(), sh.dst.tolist(), strict=True)) == [(0, -1), (0, 1)]
