@@ -24,6 +24,7 @@ import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from agents.core import AgentCore, AgentCounters, Event, Phase
 from agents.neighbours import AMEND_FRAMES
@@ -82,6 +83,7 @@ class Agent:
         self.initialized = not rejoin
         self._held: list[Inbound] = []  # what came while rejoining, for after the start
         self._send_state = False
+        self._subs: dict[int, list[Any]] = {}  # neighbour -> its swarm keys' subscribers
         self._cpu_sent: float | None = None  # process CPU at the last telemetry [s]
 
     @property
@@ -94,12 +96,30 @@ class Agent:
         b.subscribe(keys.sensors(r, self.drone), Topic.SENSORS, stamped=True)
         for topic in LOAD_TOPICS:
             own = keys.swarm(r, self.drone, topic)
-            b.subscribe(keys.swarm_all(r, topic), topic, skip_key=own)  # not our own
+            if self.core.hood.everyone:
+                b.subscribe(keys.swarm_all(r, topic), topic, skip_key=own)  # not our own
             b.declare_publisher(own)  # before the flight, not on frame 0
+        self._follow_neighbourhood()
         b.subscribe(keys.control(r), Topic.CONTROL)
         b.declare_publisher(keys.telemetry(r, self.drone))
         b.watch_liveliness(keys.alive_all(r), self._on_liveliness)
         b.declare_token(keys.alive(r, self.drone))
+
+    def _follow_neighbourhood(self) -> None:
+        """Subscribe to the swarm keys of the drones that entered the neighbourhood and
+        undeclare those of the drones that left it, so what this agent receives is
+        bounded by ``estimator.max_neighbours``, not by the swarm (nothing to do when
+        every drone is a member: one wildcard subscription per topic)."""
+        if self.core.hood.everyone:
+            return
+        members = self.core.hood.members
+        for j in [j for j in self._subs if j not in members]:
+            for handle in self._subs.pop(j):
+                self.bus.unsubscribe(handle)
+        for j in sorted(members - set(self._subs)):
+            self._subs[j] = [
+                self.bus.subscribe(keys.swarm(self.run, j, topic), topic) for topic in LOAD_TOPICS
+            ]
 
     def _on_liveliness(self, key: str, alive: bool) -> None:
         j = keys.drone_of(key)
@@ -222,6 +242,7 @@ class Agent:
         if not self.initialized:
             self._initialize()
         self._send(Topic.PVO, self.core.start(msg))
+        self._follow_neighbourhood()
         self._deadline = self._phase_deadline(REALTIME_PVO_WAIT)
         held, self._held = self._held, []
         for item in held:
@@ -337,11 +358,12 @@ class Agent:
             self._publish_state()
 
 
-def _wire_totals(bus: Bus) -> dict[str, list[int]]:
+def _wire_totals(bus: Bus, own_looped: bool = True) -> dict[str, list[int]]:
     """Link totals per topic. Zenoh hands a session its own puts on the swarm topics
-    locally (the agent subscribes to every drone's key), so those are taken out of rx."""
+    locally when the agent subscribes to every drone's key (``own_looped``), so those are
+    taken out of rx."""
     out = bus.wire.totals()
-    for topic in keys.LOAD_TOPICS:
+    for topic in keys.LOAD_TOPICS if own_looped else ():
         if topic in out:
             tx_b, tx_n, rx_b, rx_n = out[topic]
             out[topic] = [tx_b, tx_n, max(0, rx_b - tx_b), max(0, rx_n - tx_n)]
@@ -354,7 +376,9 @@ def _write_stats(path: Path, agent: Agent, bus: Bus) -> None:
         "drone": agent.drone,
         **asdict(agent.counters),
         "meter": bus.meter.totals(),  # topic -> [tx_bytes, tx_msgs, rx_bytes, rx_msgs]
-        "wire": _wire_totals(bus),  # the same for every sample that crossed the link
+        "wire": _wire_totals(
+            bus, agent.core.hood.everyone
+        ),  # the same for every sample that crossed the link
         "overhead_bytes_per_msg": OVERHEAD_BYTES_PER_MSG,
     }
     path.write_text(json.dumps(data, indent=1), encoding="utf-8")

@@ -27,9 +27,11 @@ import numpy as np
 from agents.coldstart import cold_start
 from agents.counters import TELEMETRY_COUNTERS, AgentCounters, Ages
 from agents.door import Door, Event
+from agents.neighbourhood import Change, Neighbourhood
 from agents.neighbours import AMEND_FRAMES, pvo_to_pose
 from agents.pacing import staggered
 from agents.rejoin import (
+    REJOIN_ROT_SIGMA_RAD,
     STATE_PERIOD_FRAMES,
     best_first,
     realigned,
@@ -41,12 +43,14 @@ from agents.settings import estimator_config, initial_state, make_matcher
 from agents.shares import Aged, usable_shares
 from agents.trust import credible_shares, gross_odometry
 from estimator.frame import FrameEstimate, FrameInput, FrontEnd, Share
-from estimator.local import LocalEstimator
+from estimator.geometry import pose_from_rotvec
+from estimator.local import MAX_VAR_M2, MAX_VAR_RAD2, LocalEstimator
 from estimator.matching import Matcher
 from swarm_runtime.faults.links import LossModel, NoLoss
 from swarm_runtime.net.metering import Meter
 from swarm_runtime.scenario import Scenario
 from swarm_runtime.wire import (
+    AgentMessage,
     PosesMsg,
     PvoMsg,
     SensorsMsg,
@@ -58,6 +62,7 @@ from swarm_runtime.wire.keys import Topic
 log = logging.getLogger(__name__)
 
 ESTIMATOR_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError)  # a failed frame
+ENTER_SPEED_M_S = 1.0  # [m/s] relative motion assumed of an entering neighbour's state
 
 
 class Phase(StrEnum):
@@ -101,11 +106,19 @@ class AgentCore(Door):
         config = estimator_config(scenario, drone, pgo)
         self.coldstart = cold_start(scenario, drone)
         matcher = self.coldstart.matcher(make_matcher(scenario) if matcher is None else matcher)
-        self.estimator = LocalEstimator(config, matcher, T, var_t, var_r)
+        self.hood = Neighbourhood.start(
+            drone,
+            scenario.n_drones,
+            scenario.estimator.max_neighbours,
+            scenario.rate_hz,
+            np.linalg.norm(T[:, :3, 3], axis=1),
+        )
+        members = None if self.hood.everyone else self.hood.ids()
+        self.estimator = LocalEstimator(config, matcher, T, var_t, var_r, members)
         self.phase = Phase.IDLE
         self._front: FrontEnd | None = None
         self._realign = False
-        self._gains: dict[int, np.ndarray] = {}  # frame -> the estimator's gain (P,) then
+        self._gains: dict[int, np.ndarray] = {}  # frame -> the estimator's gain then, (N,)
         self.ages = Ages(scenario.n_drones, scenario.dt_s)  # in_frame_s: the driver's
 
     # -- the frame --------------------------------------------------------------------
@@ -114,6 +127,7 @@ class AgentCore(Door):
         increment to publish at once. Messages that came early for it are taken now."""
         if self.phase is not Phase.IDLE:
             raise RuntimeError(f"start() in phase {self.phase}: finish the frame first")
+        self._regroup(msg.frame, self.hood.update(msg.frame, msg.range_ids, msg.ranges_m))
         self.sensors = msg
         self.phase = Phase.PVO
         self.ages.clear()
@@ -135,8 +149,70 @@ class AgentCore(Door):
         return set() if topic is None else self._arrived.get((topic, self.frame), set())
 
     def complete(self, alive: set[int]) -> bool:
-        """Whether every neighbour in ``alive`` sent the current phase's message."""
-        return alive <= self.arrived()
+        """Whether every neighbour in ``alive`` that is in the neighbourhood sent the
+        current phase's message."""
+        return (alive & self.hood.heard_since_before(self.frame)) <= self.arrived()
+
+    def _deliver(self, key: str, msg: AgentMessage, nbytes: int) -> None:
+        """The door's delivery, of the neighbourhood's messages only
+        (:meth:`agents.neighbourhood.Neighbourhood.takes`): the networked agent may still
+        hold a sample of a drone that just left, or catch one of the frame a drone
+        entered on; neither is taken, so networked and offline runs agree."""
+        frame = None if isinstance(msg, StateMsg) else msg.frame
+        if (frame is None or frame <= self.frame) and not self.hood.takes(msg.drone, frame):
+            return
+        super()._deliver(key, msg, nbytes)
+
+    def members(self) -> set[int]:
+        """The drones this agent estimates now (its neighbourhood)."""
+        return set(self.hood.members)
+
+    def _regroup(self, frame: int, change: Change) -> None:
+        """The neighbourhood changed before ``frame``: the estimator drops those that left
+        and starts those that entered (:meth:`_entering`)."""
+        if not change:
+            return
+        n = self.scenario.n_drones
+        T, var_t, var_r = np.tile(np.eye(4), (n, 1, 1)), np.zeros(n), np.zeros(n)
+        for j in change.entered:
+            T[j], var_t[j], var_r[j] = self._entering(j, frame)
+        self.estimator.set_neighbours(self.hood.ids(), T, var_t, var_r)
+        self.counters.regrouped += 1
+        log.debug("agent %d frame %d: neighbours %s entered, %s left",
+                  self.drone, frame, change.entered, change.left)  # fmt: skip
+
+    def _entering(self, j: int, frame: int) -> tuple[np.ndarray, float, float]:
+        """A first pose of drone ``j`` entering the neighbourhood at ``frame``: (4, 4)
+        T_i_j, var_t [m^2], var_r [rad^2]. Through the member k whose latest full state
+        holds j with the least variance: T_i_k (this agent's estimate) times k's T_k_j,
+        its variance grown by k's heading error over the distance (as a rejoin's,
+        ``REJOIN_ROT_SIGMA_RAD``) and by ``ENTER_SPEED_M_S`` of relative motion over the
+        state's age. Without such a state: at its last UWB range straight ahead, with
+        the variance caps (the PGO's range factor and the matcher take it from there)."""
+        best: tuple[np.ndarray, float, float] | None = None
+        est = self.estimator
+        for k, st in self.states.items():
+            v = est.slot(k)
+            hits = np.flatnonzero(np.asarray(st.ids) == j)
+            if v is None or not hits.size:
+                continue
+            h = int(hits[0])
+            T_k_j = pose_from_rotvec(st.rotvec[h], st.t[h])
+            age_s = max(frame - st.frame, 0) / self.scenario.rate_hz
+            d = float(np.linalg.norm(st.t[h]))
+            vt = float(
+                est.var_t[v] + st.var[h] + (REJOIN_ROT_SIGMA_RAD * d) ** 2
+                + (ENTER_SPEED_M_S * age_s) ** 2
+            )  # fmt: skip
+            if best is None or vt < best[1]:
+                vr = float(est.var_r[v]) + REJOIN_ROT_SIGMA_RAD**2
+                best = (est.T[v] @ T_k_j, min(vt, MAX_VAR_M2), min(vr, MAX_VAR_RAD2))
+        if best is not None:
+            return best
+        T = np.eye(4)
+        r = self.hood.last_range_m[j]
+        T[0, 3] = r if np.isfinite(r) else 0.0
+        return T, MAX_VAR_M2, MAX_VAR_RAD2
 
     def share(self) -> PosesMsg:
         """Propagate and match with whatever neighbours' PVO arrived; the message to share."""
@@ -190,9 +266,8 @@ class AgentCore(Door):
         odometry, :class:`agents.neighbours.Amendment`)."""
         weights = []
         for a in self._amendments:
-            v = self.estimator.slot(a.drone)
-            gains = [self._gains[k][v] for k in range(a.frame, self.frame) if k in self._gains]
-            weights.append(float(np.prod(gains)) if v is not None else 1.0)
+            g = [self._gains[k][a.drone] for k in range(a.frame, self.frame) if k in self._gains]
+            weights.append(float(np.prod(g)))
             self.ages.used_pvo(a.drone, self.ages.of(self.frame, a.frame))
         if self._amendments:
             corrections = np.stack([a.correction for a in self._amendments])
@@ -203,7 +278,8 @@ class AgentCore(Door):
 
     def _frame_input(self, msg: SensorsMsg) -> FrameInput:
         n = self.scenario.n_drones
-        dT_others, fresh = self.neighbours.increments(msg.frame)
+        among = None if self.hood.everyone else self.hood.members
+        dT_others, fresh = self.neighbours.increments(msg.frame, among)
         used = fresh.copy()
         used[self.drone] = False
         self.ages.used_pvo(used, self.ages.of(msg.frame, msg.frame))
@@ -247,7 +323,9 @@ class AgentCore(Door):
         for sh in shares:
             self.ages.share[sh.share.src] = self.ages.of(self.frame, self.frame - sh.age)
         est, ran = self._update(tuple(sh.share for sh in shares), ran)
-        self._gains[self.frame] = self.estimator.gain
+        gain = np.ones(self.scenario.n_drones)
+        gain[self.estimator.others] = self.estimator.gain
+        self._gains[self.frame] = gain
         for old in [k for k in self._gains if k <= self.frame - AMEND_FRAMES]:
             del self._gains[old]
         self.coldstart.finish(self.frame, self.estimator)
@@ -264,7 +342,7 @@ class AgentCore(Door):
         estimates (a strike against each of their senders)."""
         if self._front is None:
             return shares
-        _, liars = credible_shares(self._front, [a.share for a in shares])
+        _, liars = credible_shares(self._front, [a.share for a in shares], self.drone)
         for drone in liars:
             self._strike(drone)
         return [a for a in shares if a.share.src not in liars]
@@ -290,7 +368,7 @@ class AgentCore(Door):
         frame's message counts are taken from the meter."""
         c, est = self.counters, out.estimate
         c.missing = self.neighbours.stale_count(
-            self.frame, self.scenario.estimator.stale_after_frames
+            self.frame, self.scenario.estimator.stale_after_frames, self.hood.members
         )
         return TelemetryMsg(
             frame=self.frame,
@@ -305,6 +383,7 @@ class AgentCore(Door):
             cpu_ms=cpu_ms,
             pvo_age_ms=self.ages.pvo.copy(),
             share_age_ms=self.ages.share.copy(),
+            tracked=np.zeros(0, dtype=bool) if self.hood.everyone else self.estimator.tracked,
         )
 
     def state_due(self) -> bool:
@@ -317,10 +396,11 @@ class AgentCore(Door):
         return state_of(self.estimator, self.drone, self.frame)
 
     def rejoin(self, alive: set[int]) -> int | None:
-        """Once every neighbour in ``alive`` sent its state: (re)start from the best one
+        """Once every neighbour in ``alive`` (and the neighbourhood) sent its state:
+        (re)start from the best one
         (:func:`agents.rejoin.best_first`). Returns the drone it started from, None while
         states are missing or none has this drone."""
-        if not alive <= set(self.states):
+        if not (alive & self.hood.members) <= set(self.states):
             return None
         for st in best_first(list(self.states.values()), self.drone):
             if self.initialize_from(st):

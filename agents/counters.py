@@ -37,6 +37,7 @@ class AgentCounters:
     quarantine: int = 0  # neighbours quarantined now
     absent: int = 0  # neighbours whose message of a phase was still missing when it ended
     initializing: int = 0  # neighbours not localized yet (agents.coldstart)
+    regrouped: int = 0  # frames the neighbourhood changed on (agents.neighbourhood)
     delayed: int = 0  # messages the emulated network held back (faults.delay)
     reordered: int = 0  # messages delivered after a later one of the same sender and topic
     throttled: int = 0  # messages the sender's emulated rate cap dropped (faults.rate_cap)

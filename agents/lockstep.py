@@ -153,10 +153,22 @@ class LockstepSwarm:
 
     def _deliver(self, batch: list[_Posted]) -> None:
         """Hand every agent its neighbours' messages (the core's door applies the loss;
-        its CPU time counts as the receiver's)."""
+        its CPU time counts as the receiver's): with a bounded neighbourhood
+        (``estimator.max_neighbours``) only its members' messages, as the networked
+        agent subscribes only to their keys."""
+        by_src: dict[int, list[_Posted]] = {}
+        for item in batch:
+            by_src.setdefault(item[0], []).append(item)
         for core in self.cores:
+            # a bounded neighbourhood picks its members' messages out (a subscription's
+            # filter, not the agent's work: outside its CPU time)
+            mine = (
+                batch
+                if core.hood.everyone
+                else [it for src in sorted(core.hood.members) for it in by_src.get(src, ())]
+            )
             c0 = time.thread_time()
-            for src, key, (nbytes, msg) in batch:
+            for src, key, (nbytes, msg) in mine:
                 if src == core.drone:
                     continue
                 if isinstance(msg, MessageError):

@@ -120,13 +120,20 @@ class NeighbourTable:
             nb.recent, nb.share, nb.real, nb.used, nb.used_pose = [], None, {}, {}, {}
             self._chains.clear()
 
-    def increments(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    def increments(
+        self, frame: int, among: set[int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(N, 4, 4) increments for ``frame`` (held where lost) and (N,) bool fresh; what
-        was used is kept for the amendments of :meth:`on_pvo`."""
+        was used is kept for the amendments of :meth:`on_pvo`. ``among``: the drones
+        estimated (default all); the others get the identity, not fresh, and nothing is
+        kept for them (an agent's cost then follows its neighbourhood, not the swarm)."""
         self._chains.clear()
         fresh = np.ones(self.n, dtype=bool)
         pvo = np.zeros((self.n, 6))  # the identity for us and for neighbours never heard
-        for j, nb in self.table.items():
+        table = self.table if among is None else {j: self.table[j] for j in among}
+        if among is not None:
+            fresh[:] = False
+        for j, nb in table.items():
             got = nb.real.get(frame)
             fresh[j] = got is not None
             if got is not None:
@@ -135,7 +142,7 @@ class NeighbourTable:
                 pvo[j] = np.mean(nb.recent, axis=0)
         poses = pvo_to_pose(pvo)
         gone = frame - AMEND_FRAMES
-        for j, nb in self.table.items():
+        for j, nb in table.items():
             nb.used[frame], nb.used_pose[frame] = pvo[j], poses[j]
             if gone in nb.used or len(nb.used) > AMEND_FRAMES:
                 for k in [k for k in nb.used if k <= gone]:
@@ -184,5 +191,8 @@ class NeighbourTable:
         out = [nb.share for nb in self.table.values() if nb.share is not None]
         return [s for s in out if frame - max_age <= s.frame <= frame]
 
-    def stale_count(self, frame: int, after: int) -> int:
-        return sum(nb.stale_frames(frame) > after for nb in self.table.values())
+    def stale_count(self, frame: int, after: int, among: set[int] | None = None) -> int:
+        """How many neighbours (of ``among``, default all) were not heard for more than
+        ``after`` frames at ``frame``."""
+        nbs = self.table.values() if among is None else (self.table[j] for j in among)
+        return sum(nb.stale_frames(frame) > after for nb in nbs)

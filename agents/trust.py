@@ -66,16 +66,26 @@ def gross_odometry(fe: FrontEnd, fresh: np.ndarray, sigma_m: float) -> list[int]
     return [int(fe.ids[p]) for p in gross if fresh[fe.ids[p]]]
 
 
-def credible_shares(fe: FrontEnd, shares: list[Share]) -> tuple[list[Share], list[int]]:
+def credible_shares(
+    fe: FrontEnd, shares: list[Share], observer: int
+) -> tuple[list[Share], list[int]]:
     """The shares (brought to ``fe``'s frame) whose observed targets agree with this
     drone's own front end ``fe`` (median within GROSS_SIGMAS), and the senders (drone
-    ids) of the others."""
+    ids) of the others. ``observer``: this drone's id (a target -1 in the factors); a
+    share from a drone outside ``fe``'s neighbourhood is left out (neither kept nor a
+    liar), and so are its targets outside it."""
     slot = {int(j): k for k, j in enumerate(fe.ids)}
+    slot[observer] = -1
     var_r = np.trace(fe.cov[:, :3, :3], axis1=1, axis2=2) / 3.0
     keep, liars = [], []
     for p in shares:
-        seen = p.observed
-        dst = np.array([slot.get(int(j), -1) for j in p.ids[seen]], dtype=np.int64)
+        if slot.get(int(p.src), -1) < 0:
+            continue
+        obs = np.flatnonzero(p.observed)
+        at = [(int(q), slot.get(int(p.ids[q]))) for q in obs]
+        seen = np.zeros(p.ids.size, dtype=bool)
+        seen[[q for q, v in at if v is not None]] = True
+        dst = np.array([v for _, v in at if v is not None], dtype=np.int64)
         g = share_disagreement(
             fe.T_prior, fe.var_t, var_r, slot[p.src], dst, p.t[seen], p.var[seen]
         )

@@ -174,13 +174,14 @@ class Bus:
 
     def subscribe(
         self, key_expr: str, topic: str, skip_key: str | None = None, stamped: bool = False
-    ) -> None:
+    ) -> Any:
         """Queue every sample on ``key_expr`` as an :class:`Inbound` labelled ``topic``.
 
         skip_key: a key whose samples are counted on :attr:`wire` and not queued (an
         agent's own puts, which Zenoh also hands to the session's own subscribers).
         stamped: date ``Inbound.arrived`` back to the router's timestamp of the sample
         (:func:`stamp_delay_s`), not when this process's callback got it.
+        Returns the subscriber, for :meth:`unsubscribe`.
         """
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -195,7 +196,15 @@ class Bus:
                 self._pending[topic] = self._pending.get(topic, 0) + 1
             self.inbox.put(Inbound(key, topic, payload, arrived))
 
-        self._handles.append(self.session.declare_subscriber(key_expr, on_sample))
+        handle = self.session.declare_subscriber(key_expr, on_sample)
+        self._handles.append(handle)
+        return handle
+
+    def unsubscribe(self, handle: Any) -> None:
+        """Undeclare a subscriber :meth:`subscribe` returned (samples already queued stay)."""
+        if handle in self._handles:
+            self._handles.remove(handle)
+            handle.undeclare()
 
     def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
         """Call ``on_change(key, alive)`` for every token on ``key_expr`` (with history)."""

@@ -175,9 +175,9 @@ class Recorder:
         lab = labels[i] if i < len(labels) else np.zeros(0, dtype=np.int64)
         time_s = tel.frame * self.scenario.dt_s
         sq = 0.0
-        for j in range(n):
-            if j == i:
-                continue
+        tracked = tel.tracked.copy() if tel.tracked.size == n else np.ones(n, dtype=bool)
+        tracked[i] = False  # the observer, and drones outside its neighbourhood: no estimate
+        for j in map(int, np.flatnonzero(tracked)):
             a = int(tel.assignment[j])
             matched = a >= 0
             correct = matched and a < lab.size and int(lab[a]) == j
@@ -199,7 +199,7 @@ class Recorder:
                 ]
             )
         self._sq_err += sq
-        self._n_err += n - 1
+        self._n_err += int(tracked.sum())
         self._frames.writerow(
             [
                 tel.frame,

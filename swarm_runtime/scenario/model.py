@@ -16,7 +16,12 @@ from swarm_runtime.scenario.flight import (
     TrajectoryConfig,
     WorldConfig,
 )
-from swarm_runtime.scenario.settings import EstimatorSettings, NetworkConfig, PgoSettings
+from swarm_runtime.scenario.settings import (
+    EstimatorSettings,
+    InitMode,
+    NetworkConfig,
+    PgoSettings,
+)
 from swarm_runtime.wire import WireEncoding
 from swarm_runtime.wire.fields import MAX_DRONES
 
@@ -78,6 +83,13 @@ class Scenario(Model):
         bad = sorted({i for i in ids if i >= n})
         if bad:
             raise ValueError(f"faults name drones {bad}, but the formation has drones 0..{n - 1}")
+        k = self.estimator.max_neighbours
+        if k is not None and k < n - 1 and self.estimator.init is not InitMode.PLAN:
+            raise ValueError(
+                f"estimator.max_neighbours {k} < {n - 1} needs estimator.init plan (a "
+                f"neighbourhood's first members come from the take-off plan), not "
+                f"{self.estimator.init}; give max_neighbours: null or init: plan"
+            )
         if self.takeoff and len(self.takeoff) != n:
             raise ValueError(f"takeoff has {len(self.takeoff)} poses; give one per drone ({n})")
         if n > MAX_DRONES and self.network.encoding is WireEncoding.COMPACT:

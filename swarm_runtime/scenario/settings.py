@@ -169,6 +169,13 @@ class EstimatorSettings(Model):
         default=0.1, description="noise of the take-off plan the agents start from [m per axis]"
     )
     stale_after_frames: Annotated[int, Field(ge=1)] = 10
+    max_neighbours: Annotated[int, Field(ge=1)] | None = Field(
+        default=None,
+        description=(
+            "estimate at most this many neighbours (K): those in UWB range, nearest first, "
+            "with hysteresis (agents/neighbourhood.py); null: every other drone"
+        ),
+    )
     learned_weights: str | None = Field(
         default=None,
         description="weights file (.npz from swarm train) of matcher learned; default: shipped",

@@ -304,6 +304,15 @@ class TelemetryMsg:
         "network.radio_range_m (cumulative)",
         COUNT, column="out_of_range", metric="out_of_range", default=0, optional=True,
     )  # fmt: skip
+    regrouped: int = declare(
+        "frames on which i's neighbourhood changed, estimator.max_neighbours (cumulative)",
+        COUNT, column="regrouped", metric="regrouped", default=0, optional=True,
+    )  # fmt: skip
+    tracked: np.ndarray = declare(
+        "bool, j is in i's neighbourhood (estimator.max_neighbours): t_est[j] is an "
+        "estimate; (0,) = every j",
+        Flags("N"), shape=("N?",), optional=True, factory=lambda: np.zeros(0, dtype=bool),
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)

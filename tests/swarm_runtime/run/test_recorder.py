@@ -49,3 +49,28 @@ def test_frames_csv_carries_each_frames_cpu_time(tmp_path: Path) -> None:
     assert m.cpu_ms_per_agent_frame is not None
     assert m.cpu_ms_per_agent_frame.p50 == 2.5  # of 1.25, 2.5, 3.0; frame 0 of 0 unmeasured
     assert m.cpu_ms_per_agent_frame.p99 == float(np.percentile([1.25, 2.5, 3.0], 99))
+
+
+def test_only_the_pairs_an_agent_tracks_are_written_and_scored(tmp_path: Path) -> None:
+    """With a neighbourhood, telemetry's tracked flags say which t_est rows are estimates:
+    the others (zeros) are neither written to estimates.csv nor in the RPE."""
+    sc = scenario_from_dict({"name": "t", "duration_s": 0.1, "formation": {"drones": 3}})
+    rec = Recorder(tmp_path, sc, pgo=True, network="offline")
+    poses = np.zeros((3, 6))
+    poses[1, 3], poses[2, 3] = 2.0, 50.0  # drone 2 far away; an untracked zero is 50 m off
+    rec.on_truth(TruthMsg(0, 0.0, poses, (np.zeros(0, dtype=np.int64),) * 3))
+    t_est = np.zeros((3, 3))
+    t_est[1, 0] = 2.5  # drone 0's estimate of drone 1: 0.5 m off
+    tracked = np.array([False, True, False])
+    rec.on_telemetry(
+        TelemetryMsg(
+            frame=0, drone=0, t_est=t_est, var=np.zeros(3), assignment=np.full(3, -1),
+            latency_ms=1.0, tracked=tracked,
+        )
+    )  # fmt: skip
+    rec.close(0.1, finished=False)
+    with (tmp_path / "estimates.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["observer"], r["target"]) for r in rows] == [("0", "1")]
+    assert rec.rpe_so_far == 0.5
+    assert tracked.tolist() == [False, True, False]  # the message is left as it came

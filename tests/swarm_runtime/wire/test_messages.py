@@ -404,7 +404,14 @@ def test_wrong_field_counts(msg: Message, encoding: WireEncoding) -> None:
     short = f[:13] if isinstance(msg, TelemetryMsg) else f[:-1]
     # poses without bearings and sensors without heard_ids leave their optional last
     # field out: one more is that field
-    extra = [*f, 0, 0] if isinstance(msg, PosesMsg | SensorsMsg) else [*f, 0]
+    # and telemetry of every drone leaves out its tracked flags (two elements)
+    extra = (
+        [*f, 0, 0, 0]
+        if isinstance(msg, TelemetryMsg)
+        else [*f, 0, 0]
+        if isinstance(msg, PosesMsg | SensorsMsg)
+        else [*f, 0]
+    )
     for bad in (short, extra, f[:2]):
         with pytest.raises(MessageError, match="fields, expected"):
             decode(_pack(bad))
