@@ -183,36 +183,60 @@ class AgentCore(Door):
 
     def _entering(self, j: int, frame: int) -> tuple[np.ndarray, float, float]:
         """A first pose of drone ``j`` entering the neighbourhood at ``frame``: (4, 4)
-        T_i_j, var_t [m^2], var_r [rad^2]. Through the member k whose latest full state
-        holds j with the least variance: T_i_k (this agent's estimate) times k's T_k_j,
-        its variance grown by k's heading error over the distance (as a rejoin's,
+        T_i_j, var_t [m^2], var_r [rad^2], through the members that estimate j:
+
+        - a member k's latest full state: T_i_k (this agent's estimate) times k's T_k_j;
+        - a member k's latest front end (fresher, a position only): T_i_k times t_k_j.
+
+        Each variance is grown by k's heading error over the distance (as a rejoin's,
         ``REJOIN_ROT_SIGMA_RAD``) and by ``ENTER_SPEED_M_S`` of relative motion over the
-        state's age. Without such a state: at its last UWB range straight ahead, with
-        the variance caps (the PGO's range factor and the matcher take it from there)."""
-        best: tuple[np.ndarray, float, float] | None = None
-        est = self.estimator
-        for k, st in self.states.items():
-            v = est.slot(k)
-            hits = np.flatnonzero(np.asarray(st.ids) == j)
-            if v is None or not hits.size:
-                continue
-            h = int(hits[0])
-            T_k_j = pose_from_rotvec(st.rotvec[h], st.t[h])
-            age_s = max(frame - st.frame, 0) / self.scenario.rate_hz
-            d = float(np.linalg.norm(st.t[h]))
-            vt = float(
-                est.var_t[v] + st.var[h] + (REJOIN_ROT_SIGMA_RAD * d) ** 2
+        message's age. The position is the least uncertain one; the rotation the best
+        state's (the identity at the rotation cap without one). With no member that
+        estimates j: at its last UWB range straight ahead, at the variance caps (the
+        PGO's range factor and the matcher take it from there)."""
+        est, rate = self.estimator, self.scenario.rate_hz
+        positions: list[tuple[float, np.ndarray]] = []  # (var_t, t_i_j)
+        rotation: tuple[float, float, np.ndarray] | None = None  # the best state's (var_t,
+        # var_r, R_i_j)
+
+        def grown(v: int, var: float, d: float, age: int) -> float:
+            age_s = max(age, 0) / rate
+            return float(
+                est.var_t[v] + var + (REJOIN_ROT_SIGMA_RAD * d) ** 2
                 + (ENTER_SPEED_M_S * age_s) ** 2
             )  # fmt: skip
-            if best is None or vt < best[1]:
-                vr = float(est.var_r[v]) + REJOIN_ROT_SIGMA_RAD**2
-                best = (est.T[v] @ T_k_j, min(vt, MAX_VAR_M2), min(vr, MAX_VAR_RAD2))
-        if best is not None:
-            return best
+
+        for k in sorted(self.hood.members):
+            v = est.slot(k)
+            if v is None:
+                continue
+            T_i_k = est.T[v]
+            st = self.states.get(k)
+            h = None if st is None else _index_of(st.ids, j)
+            if st is not None and h is not None:
+                T = T_i_k @ pose_from_rotvec(st.rotvec[h], st.t[h])
+                vt = grown(v, float(st.var[h]), float(np.linalg.norm(st.t[h])), frame - st.frame)
+                positions.append((vt, T[:3, 3]))
+                if rotation is None or vt < rotation[0]:
+                    vr = float(est.var_r[v]) + REJOIN_ROT_SIGMA_RAD**2
+                    rotation = (vt, vr, T[:3, :3])
+            sh = self.neighbours.table[k].share if k in self.neighbours.table else None
+            h = None if sh is None else _index_of(sh.ids, j)
+            if sh is not None and h is not None:
+                t = T_i_k[:3, :3] @ sh.t[h] + T_i_k[:3, 3]
+                d = float(np.linalg.norm(sh.t[h]))
+                positions.append((grown(v, float(sh.var[h]), d, frame - sh.frame), t))
         T = np.eye(4)
-        r = self.hood.last_range_m[j]
-        T[0, 3] = r if np.isfinite(r) else 0.0
-        return T, MAX_VAR_M2, MAX_VAR_RAD2
+        if not positions:
+            r = self.hood.last_range_m[j]
+            T[0, 3] = r if np.isfinite(r) else 0.0
+            return T, MAX_VAR_M2, MAX_VAR_RAD2
+        vt, T[:3, 3] = min(positions, key=lambda c: c[0])
+        vr = MAX_VAR_RAD2
+        if rotation is not None:
+            T[:3, :3] = rotation[2]
+            vr = min(rotation[1], MAX_VAR_RAD2)
+        return T, min(vt, MAX_VAR_M2), vr
 
     def share(self) -> PosesMsg:
         """Propagate and match with whatever neighbours' PVO arrived; the message to share."""
@@ -420,6 +444,12 @@ class AgentCore(Door):
 
 
 _WAITS = {Phase.PVO: Topic.PVO, Phase.POSES: Topic.POSES}
+
+
+def _index_of(ids: np.ndarray, drone: int) -> int | None:
+    """The index of ``drone`` in ``ids`` (K,), None if it is not there."""
+    hits = np.flatnonzero(np.asarray(ids) == drone)
+    return int(hits[0]) if hits.size else None
 
 
 __all__ = [

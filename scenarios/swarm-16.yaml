@@ -35,8 +35,12 @@ trajectory:
   start_m: [-26, 0]
   length_m: 52
 sensors:
+  camera:
+    range_m: 25         # sees the lattice's nearest and diagonal neighbours (14, 19.8 m)
   uwb:
     max_range_m: 30
+estimator:
+  max_neighbours: 8     # chosen by measurement (docs/performance.md, "Scale")
 network:
   radio_range_m: 32
   encoding: float32
