@@ -4,16 +4,17 @@
 # in 26 s through forest-16's forest density (450 trees per 2100 m^2: 11191 trees on
 # 256 x 204 m, the formation's sweep plus 6 m). UWB range 30 m, radio range 32 m (no loss),
 # float32 encoding (compact carries at most 64 drones); matcher, rate and duration of
-# forest-16; 8 camera slots (at most 4 neighbours within the camera's 15 m).
+# forest-16; 8 camera slots and a 25 m camera (the
+# nearest and diagonal neighbours, 14 and 19.8 m); each agent estimates its 8 nearest.
 # The swarm-16/32/64/128 files differ only in the drone count and the area (docs/scenarios.md).
 # Measured (the world alone, seed 16), others within UWB range, min / median / max:
 #   interior drones (all 8 lattice neighbours, 86 of them): 10 / 12 / 12 at t = 0, the same
 #   over the flight (rigid); every drone: 5 / 11 / 12. Heard by radio (32 m): 7 / 17 / 20.
-#   87.0 visible pairs per frame, 66% of the would-be-visible pairs blocked by a trunk,
-#   0.64 real detections per drone-frame, fakes in 54% of the drone-frames.
-# Offline: not run to the end (10 frames: 223 ms per agent-frame, p50; about 1.2-2 h for
-#   the flight with every agent tracking all 127 others); the world alone takes 8 s (12 s
-#   with its messages).
+#   139.4 visible pairs per frame, 72% of the would-be-visible pairs blocked by a trunk,
+#   1.09 real detections per drone-frame before misses, fakes in 52% of the drone-frames.
+# Offline (this 2-core machine, K = 8, benchmarks/scale.py):
+#   246 s wall, RPE 3.43 m over the pairs estimated, match F1 0.85 (every
+#   agent tracking all 127 others: 223 ms per agent-frame, about 1.2-2 h).
 name: swarm-128
 description: 128 drones on a 14 m lattice, 52 m through forest-16's forest density
 seed: 16

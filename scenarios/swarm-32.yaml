@@ -4,13 +4,14 @@
 # in 26 s through forest-16's forest density (450 trees per 2100 m^2: 3168 trees on
 # 154 x 96 m, the formation's sweep plus 6 m). UWB range 30 m, radio range 32 m (no loss),
 # float32 encoding (compact carries at most 64 drones); matcher, rate and duration of
-# forest-16; 8 camera slots (at most 4 neighbours within the camera's 15 m).
+# forest-16; 8 camera slots and a 25 m camera (the
+# nearest and diagonal neighbours, 14 and 19.8 m); each agent estimates its 8 nearest.
 # The swarm-16/32/64/128 files differ only in the drone count and the area (docs/scenarios.md).
 # Measured (the world alone, seed 16), others within UWB range, min / median / max:
 #   interior drones (all 8 lattice neighbours, 10 of them): 10 / 11 / 13 at t = 0, the same
 #   over the flight (rigid); every drone: 5 / 9 / 13. Heard by radio (32 m): 7 / 12 / 19.
-#   22.9 visible pairs per frame, 60% of the would-be-visible pairs blocked by a trunk,
-#   0.68 real detections per drone-frame, fakes in 53% of the drone-frames.
+#   34.2 visible pairs per frame, 69% of the would-be-visible pairs blocked by a trunk,
+#   1.07 real detections per drone-frame before misses, fakes in 51% of the drone-frames.
 name: swarm-32
 description: 32 drones on a 14 m lattice, 52 m through forest-16's forest density
 seed: 16

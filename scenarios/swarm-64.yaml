@@ -4,15 +4,17 @@
 # in 26 s through forest-16's forest density (450 trees per 2100 m^2: 6364 trees on
 # 198 x 150 m, the formation's sweep plus 6 m). UWB range 30 m, radio range 32 m (no loss),
 # float32 encoding (compact carries at most 64 drones); matcher, rate and duration of
-# forest-16; 8 camera slots (at most 4 neighbours within the camera's 15 m).
+# forest-16; 8 camera slots and a 25 m camera (the
+# nearest and diagonal neighbours, 14 and 19.8 m); each agent estimates its 8 nearest.
 # The swarm-16/32/64/128 files differ only in the drone count and the area (docs/scenarios.md).
 # Measured (the world alone, seed 16), others within UWB range, min / median / max:
 #   interior drones (all 8 lattice neighbours, 36 of them): 10 / 11 / 12 at t = 0, the same
 #   over the flight (rigid); every drone: 5 / 10.5 / 12. Heard by radio (32 m): 7 / 15.5 / 20.
-#   44.8 visible pairs per frame, 65% of the would-be-visible pairs blocked by a trunk,
-#   0.67 real detections per drone-frame, fakes in 54% of the drone-frames.
-# Offline (this 2-core machine, every agent tracking all 63 others): 637 s wall, RPE 26.1 m
-#   over all pairs (5.50 m within 30 m, 3.85 m within 15 m), match F1 0.56.
+#   66.7 visible pairs per frame, 72% of the would-be-visible pairs blocked by a trunk,
+#   1.04 real detections per drone-frame before misses, fakes in 52% of the drone-frames.
+# Offline (this 2-core machine, K = 8, benchmarks/scale.py):
+#   117 s wall, RPE 2.78 m over the pairs estimated, match F1 0.82 (every
+#   agent tracking all 63 others, with the 15 m camera: 637 s, RPE 26.1 m).
 name: swarm-64
 description: 64 drones on a 14 m lattice, 52 m through forest-16's forest density
 seed: 16

@@ -19,6 +19,7 @@ from swarm_runtime.net.transport import Bus
 from swarm_runtime.run.recorder import true_relative
 from swarm_runtime.wire import TelemetryMsg, TruthMsg, decode, keys
 from swarm_runtime.wire.keys import Topic
+from swarm_runtime.wire.messages import estimated
 
 WINDOW_S = 2.0  # [s] rates are averaged over this wall-clock window
 
@@ -98,8 +99,11 @@ class Monitor:
             row.initializing = msg.initializing
             rel = self.truth.get(msg.frame)
             if rel is not None and rel.shape[0] == msg.t_est.shape[0]:
-                err = np.delete(msg.t_est - rel[msg.drone], msg.drone, axis=0)
-                row.rpe_m = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+                mine = estimated(msg)
+                err = (msg.t_est - rel[msg.drone])[mine]
+                row.rpe_m = (
+                    float(np.sqrt(np.mean(np.sum(err**2, axis=1)))) if mine.any() else row.rpe_m
+                )
 
     def lines(self) -> list[str]:
         """The table as plain text lines (also what the rich table shows)."""

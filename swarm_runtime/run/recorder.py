@@ -26,6 +26,7 @@ from swarm_runtime.net.metering import OVERHEAD_MODEL
 from swarm_runtime.scenario import Scenario, dump_scenario
 from swarm_runtime.wire import TelemetryMsg, TruthMsg
 from swarm_runtime.wire.fields import counters
+from swarm_runtime.wire.messages import estimated
 
 ESTIMATE_COLUMNS = [
     "frame",
@@ -175,8 +176,7 @@ class Recorder:
         lab = labels[i] if i < len(labels) else np.zeros(0, dtype=np.int64)
         time_s = tel.frame * self.scenario.dt_s
         sq = 0.0
-        tracked = tel.tracked.copy() if tel.tracked.size == n else np.ones(n, dtype=bool)
-        tracked[i] = False  # the observer, and drones outside its neighbourhood: no estimate
+        tracked = estimated(tel)  # not the observer, nor drones outside its neighbourhood
         for j in map(int, np.flatnonzero(tracked)):
             a = int(tel.assignment[j])
             matched = a >= 0

@@ -50,6 +50,7 @@ from swarm_runtime.scenario import Scenario
 from swarm_runtime.view import style
 from swarm_runtime.view.scene import Match, ObserverView, observer_view, quat_xyzw
 from swarm_runtime.wire import Message, SensorsMsg, TelemetryMsg, TruthMsg
+from swarm_runtime.wire.messages import estimated
 from swarm_runtime.world import World
 
 log = logging.getLogger(__name__)
@@ -153,8 +154,9 @@ def drones_update(truth: TruthMsg, stamp: Timestamp) -> SceneUpdate:
 
 
 def estimates(tel: TelemetryMsg, stamp: Timestamp) -> PosesInFrame:
-    """Agent i's estimate t_i_j of every other drone, in frame ``drone_<i>``."""
-    poses = [_pose(t) for j, t in enumerate(tel.t_est) if j != tel.drone]
+    """Agent i's estimate t_i_j of every other drone it estimates (in id order: every
+    other drone, or its neighbourhood), in frame ``drone_<i>``."""
+    poses = [_pose(tel.t_est[j]) for j in np.flatnonzero(estimated(tel))]
     return PosesInFrame(timestamp=stamp, frame_id=drone_frame(tel.drone), poses=poses)
 
 

@@ -35,6 +35,7 @@ from swarm_runtime.errors import MessageError
 from swarm_runtime.net.transport import Bus, SessionConfig, open_session
 from swarm_runtime.wire import TelemetryMsg, decode, keys
 from swarm_runtime.wire.keys import Topic
+from swarm_runtime.wire.messages import estimated
 
 log = logging.getLogger(__name__)
 
@@ -82,13 +83,13 @@ def pose_cdr(stamp_s: float, frame_id: str, t_m: np.ndarray, var_m2: float) -> b
 
 
 def telemetry_poses(tel: TelemetryMsg, rate_hz: float, namespace: str) -> list[tuple[str, bytes]]:
-    """(key, CDR payload) for each neighbour j != i of one agent's telemetry."""
+    """(key, CDR payload) for each neighbour j != i of one agent's telemetry (those it
+    estimates, with a neighbourhood)."""
     stamp = tel.frame / rate_hz
     frame_id = f"drone_{tel.drone}"
     return [
         (ros2_key(namespace, tel.drone, j), pose_cdr(stamp, frame_id, tel.t_est[j], tel.var[j]))
-        for j in range(tel.t_est.shape[0])
-        if j != tel.drone
+        for j in map(int, np.flatnonzero(estimated(tel)))
     ]
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from estimator.geometry import so3_exp
 from swarm_runtime.wire import SensorsMsg, TelemetryMsg, TruthMsg, keys
+from swarm_runtime.wire.messages import estimated
 
 UNMATCHED_RAY_M = 2.0  # [m] length of a detection ray that no target was matched to
 
@@ -108,9 +109,10 @@ def target_matches(assignment: np.ndarray, labels: np.ndarray) -> np.ndarray:
     return out
 
 
-def rpe_m(t_est: np.ndarray, t_true: np.ndarray, drone: int) -> float:
-    """RMSE over targets j != drone of t_est - t_true, both (N, 3) [m; body frame]."""
-    err = np.delete(t_est - t_true, drone, axis=0)
+def rpe_m(t_est: np.ndarray, t_true: np.ndarray, drone: int | None = None) -> float:
+    """RMSE over targets j != drone of t_est - t_true, both (N, 3) [m; body frame] (every
+    row when ``drone`` is None: rows already of the targets)."""
+    err = t_est - t_true if drone is None else np.delete(t_est - t_true, drone, axis=0)
     return float(np.sqrt(np.mean(np.sum(err**2, axis=1)))) if err.size else float("nan")
 
 
@@ -173,11 +175,12 @@ def observer_view(
     est, sigma = np.zeros((0, 3)), np.zeros(0)
     tmatch, rpe, tx = np.zeros(0, dtype=np.int8), float("nan"), float("nan")
     if tel is not None and tel.t_est.shape[0] == n:
+        targets = np.flatnonzero(estimated(tel))  # its neighbourhood, if it has one
         est = to_world(R, p, tel.t_est[targets])
         sigma = np.sqrt(np.maximum(tel.var[targets].astype(float), 0.0))
         tmatch = target_matches(tel.assignment, labels)[targets]
         t_true = (p_all - p) @ R  # t_i_j = R_W_i^T (p_j - p_i) [m; body i]
-        rpe = rpe_m(tel.t_est, t_true, drone)
+        rpe = rpe_m(tel.t_est[targets], t_true[targets])
         tx = load_tx_bytes(tel.comm) * rate_hz
     else:
         targets = np.zeros(0, dtype=int)

@@ -315,6 +315,16 @@ class TelemetryMsg:
     )  # fmt: skip
 
 
+def estimated(tel: TelemetryMsg) -> np.ndarray:
+    """(N,) bool: the drones j whose ``t_est[j]`` is an estimate (not the observer; with a
+    neighbourhood, estimator.max_neighbours, only the drones it tracks)."""
+    n = tel.t_est.shape[0]
+    out = tel.tracked.astype(bool) if tel.tracked.size == n else np.ones(n, dtype=bool)
+    if 0 <= tel.drone < n:
+        out[tel.drone] = False
+    return out
+
+
 @dataclass(frozen=True)
 class ControlMsg:
     """Run control from the world: ``end`` tells every agent to shut down."""

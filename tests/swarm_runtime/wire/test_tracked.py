@@ -28,3 +28,21 @@ def test_tracked_flags_round_trip_and_their_absence_means_every_drone(
     assert isinstance(none, TelemetryMsg) and none.tracked.size == 0
     with pytest.raises(MessageError):  # flags for 3 of 4 drones
         decode(encode(_tel(np.array([True, False, True])), encoding))
+
+
+def test_estimated_is_every_other_drone_or_the_neighbourhood() -> None:
+    from swarm_runtime.wire.messages import estimated
+
+    assert estimated(_tel(np.zeros(0, dtype=bool))).tolist() == [True, False, True, True]
+    flags = np.array([True, True, False, True])  # the observer's own flag does not count
+    assert estimated(_tel(flags)).tolist() == [True, False, False, True]
+
+
+def test_the_ros2_bridge_publishes_only_the_drones_estimated() -> None:
+    from swarm_runtime.view.ros2 import telemetry_poses
+
+    keys = [
+        k for k, _ in telemetry_poses(_tel(np.array([False, False, True, True])), 10.0, "swarm")
+    ]
+    assert len(keys) == 2 and all("neighbour_2" in k or "neighbour_3" in k for k in keys)
+    assert len(telemetry_poses(_tel(np.zeros(0, dtype=bool)), 10.0, "swarm")) == 3
