@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from estimator.geometry import pose_from_rotvec, rotvec_of
-from estimator.local import LocalEstimator
+from estimator.local import MAX_VAR_M2, MAX_VAR_RAD2, LocalEstimator
 from estimator.relocalize import align_rotation, level, rotate_view_by
 from swarm_runtime.wire import StateMsg
 
@@ -56,8 +56,9 @@ def start_from(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Drone ``drone``'s start from neighbour s's state: T_i_j = inv(T_s_i) T_s_j over the
     ``n`` drones (levelled: only the yaw of each rotation is kept) and variances grown by
-    a 10-degree heading error over each distance; (T (n, 4, 4), var_t (n,) [m^2], var_r
-    (n,) [rad^2]), or None if s's state has no estimate of ``drone``."""
+    a 10-degree heading error over each distance, the caps for drones s's state does not
+    hold; (T (n, 4, 4), var_t (n,) [m^2], var_r (n,) [rad^2]), or None if s's state has no
+    estimate of ``drone``."""
     ids = [int(j) for j in state.ids]
     if drone not in ids:
         return None
@@ -75,6 +76,12 @@ def start_from(
     var_r = np.full(n, REJOIN_ROT_SIGMA_RAD**2)
     var_t = var_s + var_s[drone] + (REJOIN_ROT_SIGMA_RAD * d) ** 2 + 0.05
     var_t[s] = var_s[drone] + 0.05
+    # a state lists the sender's neighbourhood only (estimator.max_neighbours): the drones
+    # it does not hold are unknown, at the variance caps
+    known = np.zeros(n, dtype=bool)
+    known[[j for j in ids if 0 <= j < n]] = True
+    known[s] = True
+    var_t[~known], var_r[~known] = MAX_VAR_M2, MAX_VAR_RAD2
     return T, var_t, var_r
 
 
