@@ -63,6 +63,7 @@ log = logging.getLogger(__name__)
 
 ESTIMATOR_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError)  # a failed frame
 ENTER_SPEED_M_S = 1.0  # [m/s] relative motion assumed of an entering neighbour's state
+STATES_KEPT = 3  # a member's newest full states kept for starting newcomers
 
 
 class Phase(StrEnum):
@@ -119,6 +120,7 @@ class AgentCore(Door):
         self._front: FrontEnd | None = None
         self._realign = False
         self._gains: dict[int, np.ndarray] = {}  # frame -> the estimator's gain then, (N,)
+        self._states_seen: dict[int, list[StateMsg]] = {}  # each member's latest states
         self.ages = Ages(scenario.n_drones, scenario.dt_s)  # in_frame_s: the driver's
 
     # -- the frame --------------------------------------------------------------------
@@ -162,6 +164,10 @@ class AgentCore(Door):
         if (frame is None or frame <= self.frame) and not self.hood.takes(msg.drone, frame):
             return
         super()._deliver(key, msg, nbytes)
+        if isinstance(msg, StateMsg) and self.states.get(msg.drone) is msg:
+            kept = self._states_seen.setdefault(msg.drone, [])
+            kept.append(msg)
+            del kept[:-STATES_KEPT]
 
     def members(self) -> set[int]:
         """The drones this agent estimates now (its neighbourhood)."""
@@ -181,11 +187,26 @@ class AgentCore(Door):
         log.debug("agent %d frame %d: neighbours %s entered, %s left",
                   self.drone, frame, change.entered, change.left)  # fmt: skip
 
+    def _strike(self, drone: int) -> None:
+        """The door's strike; a neighbour quarantined for it leaves no state behind."""
+        super()._strike(drone)
+        if drone not in self.states:
+            self._states_seen.pop(drone, None)
+
+    def _settled_state(self, drone: int, frame: int) -> StateMsg | None:
+        """``drone``'s newest full state of a frame before ``frame - 1``: a state goes out
+        after its frame's telemetry, so the one of ``frame - 1`` may come before or after
+        the next frame starts over the network; offline it is always there. Using only
+        older ones keeps networked lockstep and offline runs equal."""
+        settled = [st for st in self._states_seen.get(drone, ()) if st.frame <= frame - 2]
+        return max(settled, key=lambda st: st.frame) if settled else None
+
     def _entering(self, j: int, frame: int) -> tuple[np.ndarray, float, float]:
         """A first pose of drone ``j`` entering the neighbourhood at ``frame``: (4, 4)
         T_i_j, var_t [m^2], var_r [rad^2], through the members that estimate j:
 
-        - a member k's latest full state: T_i_k (this agent's estimate) times k's T_k_j;
+        - a member k's latest settled full state (:meth:`_settled_state`): T_i_k (this
+          agent's estimate) times k's T_k_j;
         - a member k's latest front end (fresher, a position only): T_i_k times t_k_j.
 
         Each variance is grown by k's heading error over the distance (as a rejoin's,
@@ -211,7 +232,7 @@ class AgentCore(Door):
             if v is None:
                 continue
             T_i_k = est.T[v]
-            st = self.states.get(k)
+            st = self._settled_state(k, frame)
             h = None if st is None else _index_of(st.ids, j)
             if st is not None and h is not None:
                 T = T_i_k @ pose_from_rotvec(st.rotvec[h], st.t[h])

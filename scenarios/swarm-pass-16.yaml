@@ -12,8 +12,8 @@
 # Measured (the world alone, seed 16), others within UWB range, min / median / max:
 #   interior drones (4): 10 / 10 / 10 at t = 0, 8 / 10 / 15 over the flight; every drone:
 #   5 / 7 / 10 at t = 0, 3 / 8 / 15 over the flight; heard by radio, with the loss: 1 / 8 / 15.
-# Offline (this 2-core machine, K = 8, a 25 m camera as swarm-16): 30 s wall, RPE 5.15 m over
-#   the pairs estimated, match F1 0.63 (every agent tracking all 15 others, with the 15 m
+# Offline (this 2-core machine, K = 8, a 25 m camera as swarm-16): 26 s wall, RPE 5.34 m over
+#   the pairs estimated, match F1 0.62 (every agent tracking all 15 others, with the 15 m
 #   camera: 38 s, RPE 15.7 m, F1 0.30).
 name: swarm-pass-16
 description: swarm-16's lattice breathing 14 +- 4 m, pairs out of range and back
