@@ -172,13 +172,26 @@ class Agent:
         a newer frame's is coasted (:meth:`_dispatch`): the agent sheds its detections
         to catch up. Messages too old to be used are counted late, not used
         (:meth:`_useful`)."""
-        sensors = [it for it in items if it.topic == Topic.SENSORS]
-        peeked = (peek_frame(it.payload) for it in sensors)
-        target = max([self.core.frame, *(f for f in peeked if f is not None)])
+        sensors = []
+        for it in items:
+            if it.topic != Topic.SENSORS:
+                continue
+            try:
+                sensors.append((it, decode(it.payload)))
+            except MessageError as err:
+                self.core.reject(it.key, str(err), isinstance(err, BoundsError))
+        # the newest frame of this drone's own sensors that decoded and lie within the run:
+        # a malformed payload on the sensors key must not make the others look old
+        frames = [
+            m.frame
+            for _, m in sensors
+            if isinstance(m, SensorsMsg) and m.drone == self.drone and m.frame < self.sc.n_frames
+        ]
+        target = max([self.core.frame, *frames])
         for it in self._useful([it for it in items if it.topic != Topic.SENSORS], target):
             self._dispatch(it)
-        for k, it in enumerate(sensors):
-            self._dispatch(it, coast=self.core.realtime and k < len(sensors) - 1)
+        for k, (it, msg) in enumerate(sensors):
+            self._dispatch(it, coast=self.core.realtime and k < len(sensors) - 1, msg=msg)
 
     def _useful(self, items: list[Inbound], now: int) -> list[Inbound]:
         """``items`` without those that cannot be used any more by frame ``now`` (the
@@ -209,15 +222,16 @@ class Agent:
                 keep.append(it)
         return keep
 
-    def _dispatch(self, item: Inbound, coast: bool = False) -> None:
-        """Decode and hand one sample to the core's door; act on what it asks
-        (``coast``: a frame's sensors that a newer frame's follow: start the frame, shed
-        its detections and finish it at once)."""
-        try:
-            msg = decode(item.payload)
-        except MessageError as err:
-            self.core.reject(item.key, str(err), isinstance(err, BoundsError))
-            return
+    def _dispatch(self, item: Inbound, coast: bool = False, msg: Message | None = None) -> None:
+        """Decode (unless ``msg`` is the sample decoded already) and hand one sample to the
+        core's door; act on what it asks (``coast``: a frame's sensors that a newer
+        frame's follow: start the frame, shed its detections and finish it at once)."""
+        if msg is None:
+            try:
+                msg = decode(item.payload)
+            except MessageError as err:
+                self.core.reject(item.key, str(err), isinstance(err, BoundsError))
+                return
         event = self.core.receive(item.key, msg, len(item.payload), item.arrived or None)
         if event is Event.SENSORS and isinstance(msg, SensorsMsg):
             self._start_frame(msg, item.arrived or time.monotonic())

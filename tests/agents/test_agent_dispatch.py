@@ -231,6 +231,23 @@ def test_a_batch_keeps_what_can_still_be_used_and_counts_the_rest_late_unread() 
     assert now - 3 - AMEND_FRAMES not in agent.core.neighbours.table[3].real
 
 
+def test_a_malformed_sensors_payload_does_not_make_the_neighbours_messages_old() -> None:
+    """A payload on the sensors key whose first field says a far frame, but that does not
+    decode, is rejected; the batch's age test uses only sensors that decoded (the fuzz
+    test over Zenoh once lost one payload this way: counted late, unread)."""
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime"])
+    agent = Agent(sc, 0, _BusWithQueue(0), "r")  # type: ignore[arg-type]
+    for _ in range(20):
+        _one_frame(agent)
+    now = agent.core.frame
+    fields = msgpack.unpackb(_sensors(now + 1).payload, raw=False)
+    fields[2] = 200  # a frame within the run, far ahead
+    bad = Inbound(keys.sensors("r", 0), Topic.SENSORS, msgpack.packb([*fields[:4], "junk"]))
+    agent._take([_pvo(now, 3), bad])
+    assert agent.counters.rejected == 1 and agent.counters.late == 0  # the PVO: taken
+    assert now in agent.core.neighbours.table[3].real
+
+
 def test_telemetry_carries_the_process_cpu_since_the_previous_telemetry(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
