@@ -30,6 +30,7 @@ from estimator.frame import FrameEstimate, FrameInput, FrontEnd, Share
 from estimator.geometry import make_pose, pose_from_rotvec, rotvec_of
 from estimator.kalman import kalman_update
 from estimator.matching.base import Matcher, MatchInput, MatchResult
+from estimator.neighbour_set import carried_joint, diagonal_covariances, neighbour_ids
 from estimator.pgo.factors import DetectionFactors, PairRangeFactors, RangeFactors, ShareFactors
 from estimator.pgo.graph import PgoConfig, PoseGraph, SolveResult
 from estimator.propagation import (
@@ -111,11 +112,8 @@ class LocalEstimator:
             raise ValueError(f"self_id {i} outside [0, {n})")
         self.config = config
         self.matcher = matcher
-        self.others = _neighbour_ids(n, i, neighbours)
-        # drone id -> variable index; SELF for the observer, UNTRACKED outside the set
-        self._slot = np.full(n, UNTRACKED, dtype=np.int64)
-        self._slot[i] = SELF
-        self._slot[self.others] = np.arange(self.others.size)
+        self._slot = np.full(n, UNTRACKED, dtype=np.int64)  # drone id -> variable index
+        self._index(neighbour_ids(n, i, neighbours))
         self.T: np.ndarray  # (P, 4, 4) T_i_j of the neighbours estimated
         self.cov: np.ndarray  # (P, 6, 6) their covariances' diagonal blocks
         self.cov_joint: np.ndarray | None  # (6P, 6P) their joint covariance, if kept
@@ -139,45 +137,37 @@ class LocalEstimator:
         not read."""
         if self._front is not None:
             raise RuntimeError("set_neighbours() between predict() and update()")
-        cfg = self.config
-        n = cfg.n_drones
-        new = _neighbour_ids(n, cfg.self_id, neighbours)
+        n = self.config.n_drones
+        new = neighbour_ids(n, self.config.self_id, neighbours)
         if np.array_equal(new, self.others):
             return
         old_slot = self._slot[new]  # (P',) the old variable of each, < 0 if it enters
         kept = old_slot >= 0
         T = np.asarray(T_i_j, dtype=float).reshape(n, 4, 4)[new].copy()
         T[kept] = self.T[old_slot[kept]]
-        fresh = np.zeros((new.size, 6, 6))
-        enter = new[~kept]
-        vr = np.asarray(var_r, dtype=float).reshape(n)[enter]
-        vt = np.asarray(var_t, dtype=float).reshape(n)[enter]
-        fresh[np.flatnonzero(~kept)[:, None], [0, 1, 2], [0, 1, 2]] = vr[:, None]
-        fresh[np.flatnonzero(~kept)[:, None], [3, 4, 5], [3, 4, 5]] = vt[:, None]
-        cov = fresh
-        cov[kept] = self.cov[old_slot[kept]]
+        fresh = diagonal_covariances(np.reshape(var_t, n)[new], np.reshape(var_r, n)[new])
         if self.cov_joint is not None:
-            joint = block_diagonal(fresh)
-            rows = (6 * old_slot[kept, None] + np.arange(6)).reshape(-1)
-            at = (6 * np.flatnonzero(kept)[:, None] + np.arange(6)).reshape(-1)
-            joint[np.ix_(at, at)] = self.cov_joint[np.ix_(rows, rows)]
-            self.cov_joint = joint
+            self.cov_joint = carried_joint(self.cov_joint, old_slot, fresh)
+        fresh[kept] = self.cov[old_slot[kept]]
         gain = np.ones(new.size)
         gain[kept] = self.gain[old_slot[kept]]
-        self.others, self.T, self.cov, self.gain = new, T, cov, gain
+        self.T, self.cov, self.gain = T, fresh, gain
+        self._index(new)
+
+    def _index(self, ids: np.ndarray) -> None:
+        """Make ``ids`` (P,) the drones estimated: the drone id -> variable table (SELF for
+        the observer, UNTRACKED outside the set)."""
+        self.others = ids
         self._slot[:] = UNTRACKED
-        self._slot[cfg.self_id] = SELF
-        self._slot[new] = np.arange(new.size)
+        self._slot[self.config.self_id] = SELF
+        self._slot[ids] = np.arange(ids.size)
 
     def reset(self, T_i_j: np.ndarray, var_t: np.ndarray, var_r: np.ndarray) -> None:
         """Restart from new poses (N, 4, 4) and variances (N,) [m^2], (N,) [rad^2]."""
         n = self.config.n_drones
         self.T = np.asarray(T_i_j, dtype=float).reshape(n, 4, 4)[self.others].copy()
-        vt = np.asarray(var_t, dtype=float).reshape(n)[self.others]
-        vr = np.asarray(var_r, dtype=float).reshape(n)[self.others]
-        self.cov = np.zeros((self.others.size, 6, 6))
-        self.cov[:, [0, 1, 2], [0, 1, 2]] = vr[:, None]
-        self.cov[:, [3, 4, 5], [3, 4, 5]] = vt[:, None]
+        o = self.others
+        self.cov = diagonal_covariances(np.reshape(var_t, n)[o], np.reshape(var_r, n)[o])
         self.cov_joint = block_diagonal(self.cov) if self.config.joint_prior else None
         self._front = None
 
@@ -468,21 +458,6 @@ class LocalEstimator:
             t=np.concatenate(t_l),
             var=np.maximum(var * cfg.observation_var_scale, MIN_VAR_M2),
         )
-
-
-def _neighbour_ids(
-    n: int, self_id: int, neighbours: Sequence[int] | np.ndarray | None
-) -> np.ndarray:
-    """The sorted ids (P,) of the drones estimated: ``neighbours`` (default every drone
-    but the observer), checked."""
-    if neighbours is None:
-        return np.array([j for j in range(n) if j != self_id], dtype=np.int64)
-    ids = np.unique(np.asarray(list(neighbours), dtype=np.int64))
-    if ids.size and (ids[0] < 0 or ids[-1] >= n or self_id in ids):
-        raise ValueError(
-            f"neighbours {ids.tolist()} must be drones of [0, {n}) other than {self_id}"
-        )
-    return ids
 
 
 def solve(graph: PoseGraph, config: PgoConfig) -> SolveResult:

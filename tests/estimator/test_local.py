@@ -20,7 +20,8 @@ from estimator.pgo import (
 from tests.helpers import factors_of
 
 
-def _graph_of_one_frame(monkeypatch: pytest.MonkeyPatch, config: EstimatorConfig) -> PoseGraph:
+def _spy_graphs(monkeypatch: pytest.MonkeyPatch) -> list[PoseGraph]:
+    """The pose graphs every solve gets, in order (the solve itself runs)."""
     seen: list[PoseGraph] = []
     solve = local.solve
 
@@ -29,6 +30,11 @@ def _graph_of_one_frame(monkeypatch: pytest.MonkeyPatch, config: EstimatorConfig
         return solve(graph, cfg)  # type: ignore[arg-type]
 
     monkeypatch.setattr(local, "solve", spy)
+    return seen
+
+
+def _graph_of_one_frame(monkeypatch: pytest.MonkeyPatch, config: EstimatorConfig) -> PoseGraph:
+    seen = _spy_graphs(monkeypatch)
     n = 3
     T = np.tile(np.eye(4), (n, 1, 1))
     T[1, :3, 3], T[2, :3, 3] = [3.0, 0.0, 0.0], [0.0, 4.0, 0.0]
@@ -235,14 +241,7 @@ def test_set_neighbours_keeps_those_that_stay_with_their_correlations() -> None:
 def test_shares_about_drones_outside_the_neighbourhood_make_no_factors(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    seen: list[PoseGraph] = []
-    solve = local.solve
-
-    def spy(graph: PoseGraph, cfg: object = None) -> SolveResult:
-        seen.append(graph)
-        return solve(graph, cfg)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(local, "solve", spy)
+    seen = _spy_graphs(monkeypatch)
     est = _four([1, 3])
     est.predict(_blind_frame(4))
     shares = (
