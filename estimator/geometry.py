@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-_SMALL_ANGLE = 1e-4  # [rad] below this, Taylor expansions are used
+SMALL_ANGLE = 1e-4  # [rad] below this, Taylor expansions are used
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -32,7 +32,7 @@ def _angle_coeffs(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
     theta: (...,) rotation angle [rad], non-negative.
     """
-    small = theta < _SMALL_ANGLE
+    small = theta < SMALL_ANGLE
     t2 = theta * theta
     if not small.any():  # the common cases first: no where() over the three coefficients
         s = np.sin(theta)
