@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estimator.consistency import range_innovations, share_disagreement
+from estimator.consistency import range_innovations, share_disagreements
 from estimator.frame import FrontEnd, Share
 
 GROSS_SIGMAS = 10.0  # a disagreement beyond this many standard deviations is a strike
@@ -77,20 +77,37 @@ def credible_shares(
     slot = {int(j): k for k, j in enumerate(fe.ids)}
     slot[observer] = -1
     var_r = np.trace(fe.cov[:, :3, :3], axis1=1, axis2=2) / 3.0
-    keep, liars = [], []
-    for p in shares:
-        if slot.get(int(p.src), -1) < 0:
-            continue
-        obs = np.flatnonzero(p.observed)
-        at = [(int(q), slot.get(int(p.ids[q]))) for q in obs]
-        seen = np.zeros(p.ids.size, dtype=bool)
-        seen[[q for q, v in at if v is not None]] = True
-        dst = np.array([v for _, v in at if v is not None], dtype=np.int64)
-        g = share_disagreement(
-            fe.T_prior, fe.var_t, var_r, slot[p.src], dst, p.t[seen], p.var[seen]
-        )
-        if g > GROSS_SIGMAS:
-            liars.append(p.src)
-        else:
-            keep.append(p)
+    tested = [p for p in shares if slot.get(int(p.src), -1) >= 0]
+    size = 1 + max([observer, *map(int, fe.ids), *(int(p.ids.max()) for p in tested if p.ids.size)])
+    lookup = np.full(size, -2, dtype=np.int64)  # drone id -> index in fe, -1 us, -2 none
+    lookup[np.asarray(fe.ids, dtype=np.int64)] = np.arange(len(fe.ids))
+    lookup[observer] = -1
+    rows = []  # per share: its observed targets' (index in fe, row of the share)
+    for p in tested:
+        at = lookup[np.asarray(p.ids, dtype=np.int64)]
+        q = np.flatnonzero(np.asarray(p.observed, dtype=bool) & (at != -2))
+        rows.append((at[q], q))
+    n = [len(q) for _, q in rows]
+    src = np.repeat([slot[int(p.src)] for p in tested], n).astype(np.int64)
+    dst = np.concatenate([v for v, _ in rows]) if rows else np.zeros(0, dtype=np.int64)
+    z = np.concatenate(
+        [p.t[q] for p, (_, q) in zip(tested, rows, strict=True)] or [np.zeros((0, 3))]
+    )
+    var_z = np.concatenate(
+        [p.var[q] for p, (_, q) in zip(tested, rows, strict=True)] or [np.zeros(0)]
+    )
+    group = np.repeat(np.arange(len(tested)), n)
+    gross = share_disagreements(
+        fe.T_prior,
+        fe.var_t,
+        var_r,
+        src,
+        dst,
+        np.asarray(z, dtype=float).reshape(-1, 3),
+        var_z,
+        group,
+        len(tested),
+    )
+    keep = [p for p, g in zip(tested, gross, strict=True) if not g > GROSS_SIGMAS]
+    liars = [p.src for p, g in zip(tested, gross, strict=True) if g > GROSS_SIGMAS]
     return keep, liars
