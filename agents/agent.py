@@ -317,8 +317,10 @@ class Agent:
             self._publish_estimate(optimize=not self._skip_pgo(behind))
 
     def _skip_pgo(self, behind: bool) -> bool:
-        """Realtime, with ``network.realtime_skip_pgo``: skip this frame's PGO when the
-        agent is behind, the next frame's sensors already here (or taken: ``behind``),
+        """Realtime, with ``network.realtime_skip_pgo``: skip this frame's PGO, unless
+        ``STRIDE_MAX`` frames passed without one (:meth:`PgoPacer.overdue`: an agent that
+        is always behind still runs one), when the agent is behind, the next frame's
+        sensors already here (or taken: ``behind``),
         when the frame is not one of its PGO turns (:class:`agents.pacing.PgoPacer`), or
         when the PGO, at its recent wall time, would end after ``REALTIME_PGO_END`` of
         the period since the sensors arrived. The frame then ends with the Kalman update
@@ -327,6 +329,8 @@ class Agent:
         on 2 cores without it: 6.7 frames/s of 10, and a frame's estimate 5 s old at
         p99)."""
         if not self._paced():
+            return False
+        if self.pacer.overdue(self.core.frame):
             return False
         if behind or self.bus.pending(Topic.SENSORS) > 0:
             return True
@@ -351,7 +355,7 @@ class Agent:
         out = self.core.finish(optimize)
         now = time.monotonic()
         if out.ran_pgo:
-            self.pacer.ran(now - t0)
+            self.pacer.ran(now - t0, self.core.frame)
         overdue = now > self._t_arrived + self.sc.dt_s
         if self.sc.mode == "realtime" and overdue and not self._cut_short:
             self.counters.deadline_misses += 1  # finished, but more than a period late

@@ -26,7 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 STRIDE_START = 4  # the stride of the first frames: the first, cold solves spread
-STRIDE_MAX = 16  # an agent short of time still runs its PGO every 16th frame
+STRIDE_MAX = 8  # an agent short of time still runs its PGO every 8th frame
 PGO_WALL_EMA = 0.3  # weight of the newest PGO wall time in the prediction
 PGO_WALL_DECAY = 0.9  # each PGO skipped for time lowers the prediction: the agent retries
 
@@ -52,6 +52,7 @@ class PgoPacer:
     wall_s: float = 0.0
     measured: bool = False  # wall_s is from this agent's PGOs, not the initial guess
     short: bool = False  # this frame's PGO was predicted to end too late
+    last_frame: int = -1  # the frame of this agent's last PGO (-1: none yet)
 
     @classmethod
     def start(cls, period_frames: int, wall_s: float = 0.0) -> PgoPacer:
@@ -63,6 +64,14 @@ class PgoPacer:
         """Whether ``frame`` is one of ``drone``'s PGO frames at the current stride."""
         return staggered(frame, drone, self.stride)
 
+    def overdue(self, frame: int) -> bool:
+        """Whether ``frame`` comes ``STRIDE_MAX`` frames or more after the last PGO (or
+        the first ``STRIDE_MAX`` frames passed without one): the PGO then runs even on an
+        agent that is behind, which would otherwise skip it on every frame and never run
+        one (forest-16 learned on 2 cores, realtime: RPE 4.3-5.3 m with no PGO at all,
+        0.6-0.7 m with one at least every 8th frame; docs/performance.md)."""
+        return frame - self.last_frame >= STRIDE_MAX
+
     def fits(self, now: float, end: float) -> bool:
         """Whether a PGO started at ``now`` is predicted to end by ``end`` [s, one clock].
         If not, the prediction is lowered (so the agent retries) and the frame counts as
@@ -73,9 +82,10 @@ class PgoPacer:
         self.short = True
         return False
 
-    def ran(self, wall_s: float) -> None:
-        """A PGO took ``wall_s`` [s]: the first one sets the prediction, later ones move
-        it by ``PGO_WALL_EMA``."""
+    def ran(self, wall_s: float, frame: int = -1) -> None:
+        """A PGO of ``frame`` took ``wall_s`` [s]: the first one sets the prediction, later
+        ones move it by ``PGO_WALL_EMA``."""
+        self.last_frame = max(self.last_frame, frame)
         a = PGO_WALL_EMA if self.measured else 1.0
         self.wall_s += a * (wall_s - self.wall_s)
         self.measured = True

@@ -238,7 +238,8 @@ class NetworkConfig(Model):
             "realtime: an agent runs its PGO only on its turns (every stride-th frame, "
             "staggered by drone id, the stride widened after a late frame and narrowed "
             "after a PGO in time; agents/pacing.py), and skips it on a turn when its next "
-            "frame's sensors already came or its PGO would end past 80% of the period; "
+            "frame's sensors already came or its PGO would end past 80% of the period, "
+            "yet runs one at least every 8th frame, behind or not; "
             "such frames end with the Kalman update and count as pgo_skipped. Lockstep "
             "never skips"
         ),

@@ -52,3 +52,14 @@ def test_a_pgo_that_would_end_late_lowers_the_prediction_and_widens_the_stride()
     assert p.stride == 3 and not p.short
     p.after_frame(late=False, pgo_in_time=True)
     assert p.stride == 2
+
+
+def test_an_agent_behind_still_runs_a_pgo_once_a_stride_has_passed_without_one() -> None:
+    p = PgoPacer(period_frames=1, stride=2)  # whatever the stride
+    assert not p.overdue(STRIDE_MAX - 2) and p.overdue(STRIDE_MAX - 1)  # none yet
+    p.ran(0.01, frame=20)
+    assert p.last_frame == 20
+    assert not any(p.overdue(f) for f in range(20, 20 + STRIDE_MAX))
+    assert p.overdue(20 + STRIDE_MAX)
+    p.ran(0.01, frame=10)  # an older frame's PGO never moves the last one back
+    assert p.last_frame == 20
