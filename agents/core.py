@@ -118,6 +118,7 @@ class AgentCore(Door):
         self.estimator = LocalEstimator(config, matcher, T, var_t, var_r, members)
         self.phase = Phase.IDLE
         self._front: FrontEnd | None = None
+        self._coasted = False  # the current frame was coasted (:meth:`skip_share`)
         self._realign = False
         self._gains: dict[int, np.ndarray] = {}  # frame -> the estimator's gain then, (N,)
         self._states_seen: dict[int, list[StateMsg]] = {}  # each member's latest states
@@ -290,6 +291,7 @@ class AgentCore(Door):
         _, inp = self._leave_pvo("skip_share")
         self._front = self.estimator.predict(replace(inp, bearings=np.zeros((0, 3))))
         self.counters.coasted += 1
+        self._coasted = True
 
     def _leave_pvo(self, caller: str) -> tuple[SensorsMsg, FrameInput]:
         """Enter the poses phase from the PVO phase: the late increments amended, the
@@ -360,11 +362,19 @@ class AgentCore(Door):
         if due and not optimize:
             self.counters.pgo_skipped += 1
         ran = optimize and due
-        noise = self.estimator.config.noise
-        heard = usable_shares(
-            self.neighbours, self.frame, self._front, noise, self.coldstart.shares
-        )
-        shares = self._credible(heard)
+        coasted, self._coasted = self._coasted, False
+        if coasted and not ran and not self.coldstart.initializing():
+            # a coasted frame without a PGO uses no share (the Kalman update fuses this
+            # drone's own ranges): the shares wait, in the table, for the next frame that
+            # matches, where they are brought forward and checked (shed work: 1.4 ms a
+            # coasted frame at 16 drones)
+            shares: list[Aged] = []
+        else:
+            noise = self.estimator.config.noise
+            heard = usable_shares(
+                self.neighbours, self.frame, self._front, noise, self.coldstart.shares
+            )
+            shares = self._credible(heard)
         for sh in shares:
             self.ages.share[sh.share.src] = self.ages.of(self.frame, self.frame - sh.age)
         est, ran = self._update(tuple(sh.share for sh in shares), ran)
