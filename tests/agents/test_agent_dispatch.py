@@ -9,7 +9,7 @@ import pytest
 
 from agents.agent import REALTIME_POSES_WAIT, REALTIME_PVO_WAIT, Agent
 from agents.neighbours import AMEND_FRAMES
-from agents.pacing import STRIDE_START
+from agents.pacing import STRIDE_MAX, STRIDE_START
 from swarm_runtime.net.metering import Meter
 from swarm_runtime.net.transport import Inbound
 from swarm_runtime.scenario import load_scenario
@@ -135,6 +135,37 @@ def test_a_late_frame_widens_the_stride_and_pgos_in_time_narrow_it() -> None:
     assert agent.pacer.stride == 1  # narrowed one step per PGO that ended in time
     assert sum(ran) == STRIDE_START  # 5 -> 4 -> 3 -> 2 -> 1
     assert agent.counters.pgo_skipped == len(ran) - STRIDE_START  # the frames between turns
+
+
+def test_an_agent_always_behind_still_runs_a_pgo_every_stride_max_frames() -> None:
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime"])
+    agent = Agent(sc, 0, _BusWithQueue(1), "r")  # type: ignore[arg-type]  # always behind
+    ran = []
+    for _ in range(3 * STRIDE_MAX):
+        before = agent.counters.pgo_skipped
+        _one_frame(agent, late_s=2.0 * sc.dt_s)
+        ran.append(agent.counters.pgo_skipped == before)
+    frames = [k for k, r in enumerate(ran) if r]
+    assert frames == [STRIDE_MAX - 1, 2 * STRIDE_MAX - 1, 3 * STRIDE_MAX - 1]
+
+
+def test_a_coasted_frame_brings_no_share_forward(monkeypatch: pytest.MonkeyPatch) -> None:
+    sc = load_scenario("scenarios/forest-8.yaml", ["mode=realtime"])
+    agent = Agent(sc, 0, _BusWithQueue(1), "r")  # type: ignore[arg-type]
+    asked = []
+    real = agent.core.finish.__globals__["usable_shares"]
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        asked.append(agent.core.frame)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr("agents.core.usable_shares", spy)
+    agent._dispatch(_sensors(0))  # frame 0, matched
+    agent._finish_phase(force=True)
+    agent._finish_phase(force=True)
+    agent._dispatch(_sensors(1), coast=True)  # frame 1 comes with a newer one: coasted
+    assert agent.counters.coasted == 1 and agent.counters.frames == 2
+    assert asked == [0]
 
 
 def test_lockstep_runs_every_pgo_whatever_the_stride() -> None:
