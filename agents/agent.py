@@ -317,10 +317,10 @@ class Agent:
             self._publish_estimate(optimize=not self._skip_pgo(behind))
 
     def _skip_pgo(self, behind: bool) -> bool:
-        """Realtime, with ``network.realtime_skip_pgo``: skip this frame's PGO, unless
-        ``STRIDE_MAX`` frames passed without one (:meth:`PgoPacer.overdue`: an agent that
-        is always behind still runs one), when the agent is behind, the next frame's
-        sensors already here (or taken: ``behind``),
+        """Realtime, with ``network.realtime_skip_pgo``: never skip when ``STRIDE_MAX``
+        frames passed without a PGO (:meth:`PgoPacer.overdue`: an agent that is always
+        behind still runs one); else skip this frame's PGO when the agent is behind, the
+        next frame's sensors already here (or taken: ``behind``),
         when the frame is not one of its PGO turns (:class:`agents.pacing.PgoPacer`), or
         when the PGO, at its recent wall time, would end after ``REALTIME_PGO_END`` of
         the period since the sensors arrived. The frame then ends with the Kalman update

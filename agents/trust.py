@@ -74,38 +74,32 @@ def credible_shares(
     ids) of the others. ``observer``: this drone's id (a target -1 in the factors); a
     share from a drone outside ``fe``'s neighbourhood is left out (neither kept nor a
     liar), and so are its targets outside it."""
-    slot = {int(j): k for k, j in enumerate(fe.ids)}
-    slot[observer] = -1
-    var_r = np.trace(fe.cov[:, :3, :3], axis1=1, axis2=2) / 3.0
-    tested = [p for p in shares if slot.get(int(p.src), -1) >= 0]
-    size = 1 + max([observer, *map(int, fe.ids), *(int(p.ids.max()) for p in tested if p.ids.size)])
+    ids = np.asarray(fe.ids, dtype=np.int64)
+    named = [observer, *ids.tolist(), *(int(p.src) for p in shares)]
+    size = 1 + max(named + [int(p.ids.max()) for p in shares if p.ids.size])
     lookup = np.full(size, -2, dtype=np.int64)  # drone id -> index in fe, -1 us, -2 none
-    lookup[np.asarray(fe.ids, dtype=np.int64)] = np.arange(len(fe.ids))
+    lookup[ids] = np.arange(ids.size)
     lookup[observer] = -1
-    rows = []  # per share: its observed targets' (index in fe, row of the share)
-    for p in tested:
+    tested = [p for p in shares if p.src >= 0 and lookup[int(p.src)] >= 0]
+    src, dst, z, var_z, group = [], [], [], [], []  # one row per observed target known
+    for g, p in enumerate(tested):
         at = lookup[np.asarray(p.ids, dtype=np.int64)]
         q = np.flatnonzero(np.asarray(p.observed, dtype=bool) & (at != -2))
-        rows.append((at[q], q))
-    n = [len(q) for _, q in rows]
-    src = np.repeat([slot[int(p.src)] for p in tested], n).astype(np.int64)
-    dst = np.concatenate([v for v, _ in rows]) if rows else np.zeros(0, dtype=np.int64)
-    z = np.concatenate(
-        [p.t[q] for p, (_, q) in zip(tested, rows, strict=True)] or [np.zeros((0, 3))]
-    )
-    var_z = np.concatenate(
-        [p.var[q] for p, (_, q) in zip(tested, rows, strict=True)] or [np.zeros(0)]
-    )
-    group = np.repeat(np.arange(len(tested)), n)
+        src.append(np.full(q.size, lookup[int(p.src)]))
+        dst.append(at[q])
+        z.append(p.t[q])
+        var_z.append(p.var[q])
+        group.append(np.full(q.size, g))
+    rows = [np.concatenate(c) if c else np.zeros(0, dtype=np.int64) for c in (src, dst, group)]
     gross = share_disagreements(
         fe.T_prior,
         fe.var_t,
-        var_r,
-        src,
-        dst,
-        np.asarray(z, dtype=float).reshape(-1, 3),
-        var_z,
-        group,
+        np.trace(fe.cov[:, :3, :3], axis1=1, axis2=2) / 3.0,
+        rows[0],
+        rows[1],
+        np.concatenate(z).reshape(-1, 3) if z else np.zeros((0, 3)),
+        np.concatenate(var_z) if var_z else np.zeros(0),
+        rows[2],
         len(tested),
     )
     keep = [p for p, g in zip(tested, gross, strict=True) if not g > GROSS_SIGMAS]
